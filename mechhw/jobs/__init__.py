@@ -1,0 +1,1 @@
+"""One module per command: files in -> files out. The CLI and the GUI both call these."""

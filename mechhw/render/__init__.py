@@ -1,0 +1,1 @@
+"""Matplotlib figures and animations (Agg, no pyplot state)."""
