@@ -171,7 +171,7 @@ def run(quick: bool) -> str:
     # optimizer: the paper's L-BFGS-B vs trust-region Gauss-Newton on the same seed and budget
     m0 = res.best.match
     build, feasible, lo, hi = S.type_problem(m0.type)
-    sim = S.Similarity(m0.scale, m0.rotation, m0.translation)
+    sim = m0.similarity
     ropt = {}
     for method in ("trf", "lbfgsb"):
         t2 = time.perf_counter()

@@ -1,7 +1,108 @@
 """mechhw: design animated mechanical characters and drive their crank on the bench.
 
-Core design code needs only numpy and scipy; hardware, GUI, fabrication and SAT
-features import their extras where used.
+The public API (docs/api.md); everything is imported on first use, so ``import mechhw``
+loads nothing heavy:
+
+- ``load_assembly(path)``, ``save_assembly(assembly, path)``: assembly TOML files;
+- ``compile_assembly(assembly)``: the flat-array ``Model`` the solver works on;
+- ``simulate(assembly_or_model, steps=360)``: a ``Trajectory`` over one input cycle
+  (``.marker(name)`` (T, 3) mm, ``.state(component)`` (T, 6) mm / rad);
+- ``solve(model, phases)``: every member of a batched model at ``phases`` (T,) rev;
+- ``mechanisms``: the registry of parameterized mechanism types (``mechanisms.TYPES``,
+  ``mechanisms.get(name)``) and ``simulate_type(name, params=None, steps=360)``;
+- ``synthesize(target, db=None, ...)``: query the motion database and optimize;
+- ``open_driver(device)``: a ``CrankDriver`` for a device file or config.
+
+Core design code needs only numpy and scipy; hardware features import their extras
+where used.
 """
 
+from __future__ import annotations
+
 __version__ = "0.1.0"
+
+__all__ = ["compile_assembly", "load_assembly", "mechanisms", "open_driver", "save_assembly", "simulate",
+           "simulate_type", "solve", "synthesize"]
+
+
+def load_assembly(path):
+    """Read and validate an assembly TOML file (InputError naming file and field)."""
+    from mechhw.files.assembly import load_assembly as _load
+
+    return _load(path)
+
+
+def save_assembly(assembly, path):
+    """Write ``assembly`` as TOML to ``path`` atomically; returns nothing."""
+    from mechhw.files.assembly import write_assembly
+
+    write_assembly(assembly, path)
+
+
+def compile_assembly(assembly):
+    """Compile an Assembly once into the solver's flat arrays (a ``Model``, batch 1)."""
+    from mechhw.design.model import compile_assembly as _compile
+
+    return _compile(assembly)
+
+
+def simulate(assembly_or_model, steps: int = 360, phases=None):
+    """Solve an Assembly or Model at ``phases`` (T,) rev (default k / steps): a Trajectory
+    with ``phases`` (T,), ``states`` (T, N, 6) mm / rad, ``markers`` (T, M, 3) mm."""
+    from mechhw.design.solver import simulate as _simulate
+
+    return _simulate(assembly_or_model, phases, steps=steps)
+
+
+def solve(model, phases):
+    """Solve every member of ``model`` (batch B) at ``phases`` (T,) rev: a BatchResult with
+    states (B, T, N, 6), markers (B, T, M, 3) and a per-member ``ok`` mask."""
+    from mechhw.design.solver import solve as _solve
+
+    return _solve(model, phases)
+
+
+def simulate_type(name: str, params=None, steps: int = 360):
+    """Simulate the library mechanism ``name`` with ``params`` (default: the type's default)."""
+    from mechhw.design import mechanisms as _m
+
+    mt = _m.get(name)
+    return simulate(mt.build(mt.default if params is None else params), steps)
+
+
+def synthesize(target, db=None, **kw):
+    """Find and optimize mechanisms whose marker traces ``target``: a curve file path (CSV or
+    SVG) or points (m, 2) mm. ``db``: a MotionDatabase (default: the user's, else the shipped
+    one). Keywords as ``mechhw.design.synthesis.synthesize``; returns a SynthesisResult."""
+    import os
+
+    from mechhw.design.synthesis import synthesize as _synthesize
+    from mechhw.files import database
+
+    if isinstance(target, (str, os.PathLike)):
+        from mechhw.files.target import load_target
+
+        t = load_target(target)
+        kw.setdefault("timing", t.timing)
+        kw.setdefault("phases", t.phases)
+        target = t.points
+    return _synthesize(target, database.default_database() if db is None else db, **kw)
+
+
+def open_driver(device, **kw):
+    """Open the CrankDriver for a device file path or a DeviceConfig (see docs/drive.md)."""
+    from mechhw.drivers import open_driver as _open
+
+    return _open(device, **kw)
+
+
+def __getattr__(name):
+    if name == "mechanisms":
+        import importlib
+
+        return importlib.import_module("mechhw.design.mechanisms")
+    raise AttributeError(f"module 'mechhw' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | {"mechanisms"})

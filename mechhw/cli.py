@@ -26,9 +26,9 @@ def _add_simulate(sub) -> None:
 
 
 def _run_simulate(args) -> int:
-    from mechhw.design import outputs
+    from mechhw.jobs.simulate import simulate_file
 
-    result = outputs.simulate_file(args.file, steps=args.steps, rpm=args.rpm, out=args.out)
+    result = simulate_file(args.file, steps=args.steps, rpm=args.rpm, out=args.out)
     print(result.summary())
     return 0
 
@@ -40,7 +40,7 @@ def _add_demo(sub) -> None:
 
 
 def _run_demo(args) -> int:
-    from mechhw import demo
+    from mechhw.jobs import demo
 
     return demo.run(args.out)
 
@@ -59,9 +59,9 @@ def _add_sim(sub) -> None:
 
 
 def _run_sim_dxl(args) -> int:
-    from mechhw.drivers.sim import dxl_server
+    from mechhw.jobs.sim import serve_dxl
 
-    return dxl_server.serve(args.model, ids=args.ids or [1], baud=args.baud, load_path=args.load, ratio=args.ratio)
+    return serve_dxl(args.model, ids=args.ids or [1], baud=args.baud, load_path=args.load, ratio=args.ratio)
 
 
 # ----- metric -----------------------------------------------------------------------------
@@ -82,20 +82,9 @@ def _add_metric(sub) -> None:
 
 
 def _run_metric_train(args) -> int:
-    from mechhw.design import metric
-    from mechhw.errors import InputError
+    from mechhw.jobs.metric import train_metric
 
-    for name, value in (("--gamma", args.gamma), ("--samples", args.samples - 3)):
-        if not value > 0:
-            raise InputError("<command line>", name, "must be positive")
-    if args.k_reg < 0:
-        raise InputError("<command line>", "--k-reg", "must be >= 0")
-    pairs = metric.load_pairs(args.pairs)
-    try:
-        m = metric.train(pairs, gamma=args.gamma, k_reg=args.k_reg, n=args.samples)
-    except metric.TrainingError as e:
-        raise InputError(args.pairs, "pairs", str(e)) from e
-    metric.save_metric(m, args.out)
+    m = train_metric(args.pairs, args.out, gamma=args.gamma, k_reg=args.k_reg, samples=args.samples)
     w = ", ".join(f"{n}={x:.4g}" for n, x in zip(m.names, m.weights))
     i = m.info
     print(f"trained on {i['similar']} similar + {i['dissimilar']} dissimilar pairs in "
@@ -105,10 +94,9 @@ def _run_metric_train(args) -> int:
 
 
 def _run_metric_make_pairs(args) -> int:
-    from mechhw.design import metric
+    from mechhw.jobs.metric import make_pairs
 
-    pairs = metric.make_training_pairs(seed=args.seed)
-    metric.save_pairs(pairs, args.out)
+    pairs, _ = make_pairs(args.out, seed=args.seed)
     print(f"wrote {len(pairs)} labelled pairs ({int(pairs.similar.sum())} similar) to {args.out}")
     return 0
 
@@ -123,28 +111,16 @@ def _add_db(sub) -> None:
     b.add_argument("--workers", type=int, default=2, help="processes, one type each at a time (default 2)")
     b.add_argument("--radius", type=float, default=None, help="Poisson-disk radius in metric units")
     b.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    b.add_argument("--metric", help="metric JSON from `mechhw metric train` (default: the shipped metric)")
     b.add_argument("--out", help="NPZ to write (default: the user cache, used by `mechhw synthesize`)")
     b.set_defaults(func=_run_db_build)
 
 
 def _run_db_build(args) -> int:
-    from mechhw.design import database, mechanisms
-    from mechhw.errors import InputError
+    from mechhw.jobs.db import build_database
 
-    if args.max_per_type < 1:
-        raise InputError("<command line>", "--max-per-type", "must be >= 1")
-    if args.workers < 1:
-        raise InputError("<command line>", "--workers", "must be >= 1")
-    for t in args.types or []:
-        if mechanisms.ALIASES.get(t, t) not in mechanisms.TYPES:
-            raise InputError("<command line>", "--types", f"unknown type {t!r}; known: {', '.join(mechanisms.TYPES)}")
-    radius = database.DEFAULT_RADIUS if args.radius is None else args.radius
-    if not radius > 0:
-        raise InputError("<command line>", "--radius", "must be > 0")
-    db = database.build(args.types, max_per_type=args.max_per_type, workers=args.workers, seed=args.seed,
-                        radius=radius, progress=True)
-    out = args.out or database.cache_path()
-    database.save(db, out)
+    db, out = build_database(args.types, max_per_type=args.max_per_type, workers=args.workers, seed=args.seed,
+                             radius=args.radius, out=args.out, metric_path=args.metric)
     for t, s in db.stats.items():
         print(f"{t}: {s['accepted']} curves from {s['probes']} probes ({s['infeasible']} infeasible, "
               f"{s['rejected']} rejected) in {s['seconds']:.1f} s{' (saturated)' if s['saturated'] else ''}")
@@ -166,7 +142,7 @@ def _parse_gearbox(text: str | None):
 
 def _add_synthesize(sub) -> None:
     p = sub.add_parser("synthesize", help="find and optimize a mechanism whose marker traces a curve")
-    p.add_argument("curve", help="target curve: CSV with columns x,y[,phase] (mm) or an SVG (first path)")
+    p.add_argument("curve", help="target curve: CSV with columns x,y[,phase] (mm) or an SVG (its first path)")
     p.add_argument("--types", nargs="+", help="restrict to these mechanism types")
     p.add_argument("--top", type=int, default=5, help="alternatives to optimize and report (default 5)")
     p.add_argument("--gearbox", help="W,H in mm: discard mechanisms that do not fit")
@@ -179,11 +155,11 @@ def _add_synthesize(sub) -> None:
 
 
 def _run_synthesize(args) -> int:
-    from mechhw.design import synthesis
+    from mechhw.jobs.synthesize import synthesize_file
 
-    res, info, files = synthesis.synthesize_file(args.curve, args.out, types=args.types, top=args.top,
-                                                 gearbox=_parse_gearbox(args.gearbox), db_path=args.db,
-                                                 time_limit=args.time_limit, method=args.method)
+    res, info, files = synthesize_file(args.curve, args.out, types=args.types, top=args.top,
+                                       gearbox=_parse_gearbox(args.gearbox), db_path=args.db,
+                                       time_limit=args.time_limit, method=args.method)
     b = info["best"]
     t = info["timings_s"]
     print(f"best: {b['type']} rms {b['rms_mm']:.3g} mm, max {b['max_mm']:.3g} mm "
@@ -210,7 +186,9 @@ def _add_drive(sub) -> None:
 
 
 def _run_drive(args) -> int:
-    from mechhw.drive import drive, run_plot
+    from mechhw.files.atomic import write_bytes
+    from mechhw.jobs.drive import drive
+    from mechhw.render.drive import run_plot
 
     kind = args.schedule or "constant"
     if args.cycles <= 0:
@@ -218,8 +196,7 @@ def _run_drive(args) -> int:
     res = drive(args.design, args.device, rpm=args.rpm, kind=kind, cycles=args.cycles, log=args.log,
                 profile=args.profile)
     if args.plot:
-        with open(args.plot, "wb") as f:
-            f.write(run_plot(res))
+        write_bytes(args.plot, run_plot(res))
     print(res.summary())
     return 0
 
@@ -235,8 +212,9 @@ def _add_bench(sub) -> None:
 
 
 def _run_bench(args) -> int:
-    from mechhw.calib.bench import bench, calibrated_torque_options, format_rows
-    from mechhw.drivers import load_device_config
+    from mechhw.calib.bench import calibrated_torque_options, format_rows
+    from mechhw.files.device import load_device_config
+    from mechhw.jobs.bench import bench
 
     try:
         rpms = [float(x) for x in args.rpm.split(",") if x.strip()]
@@ -257,8 +235,49 @@ def _run_bench(args) -> int:
     return 0
 
 
+# ----- export -------------------------------------------------------------------------------
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", help="write a design for another tool")
+    kinds = p.add_subparsers(dest="export_kind", metavar="FORMAT", required=True)
+    m = kinds.add_parser("mjcf", help="MuJoCo model (MJCF XML, SI units) of a design (docs/mujoco.md)")
+    m.add_argument("design", help="assembly TOML")
+    m.add_argument("--out", required=True, help="MJCF XML file to write")
+    m.add_argument("--check-rpm", type=float, metavar="RPM",
+                   help="first compare MuJoCo's crank torque with mechhw's at this speed and print it")
+    m.set_defaults(func=_run_export_mjcf)
+
+
+def _run_export_mjcf(args) -> int:
+    from mechhw.jobs.export import export_mjcf
+
+    print(export_mjcf(args.design, args.out, check_rpm=args.check_rpm).summary())
+    return 0
+
+
+# ----- gears -------------------------------------------------------------------------------
+def _add_gears(sub) -> None:
+    p = sub.add_parser("gears", help="gear design: non-circular timing pairs (paper Sec. 4.3)")
+    gsub = p.add_subparsers(dest="gears_command", metavar="ACTION", required=True)
+    n = gsub.add_parser("noncircular", help="a non-circular pair from a phase profile; writes pitch.csv, gears.svg, gears.json")
+    n.add_argument("profile", help="phase profile CSV: columns alpha1,alpha2 in revolutions ((0,0), (1,1) implied)")
+    n.add_argument("--distance", type=float, required=True, help="centre distance A in mm (r1 + r2 = A)")
+    n.add_argument("--teeth", type=int, help="tooth count N (default: from --module)")
+    n.add_argument("--module", type=float, help="module in mm (default 1.5; with --teeth it must match arc length / (pi N))")
+    n.add_argument("--out", default="out", help="output directory (default ./out)")
+    n.set_defaults(func=_run_gears_noncircular)
+
+
+def _run_gears_noncircular(args) -> int:
+    from mechhw.jobs.gears import noncircular
+
+    res = noncircular(args.profile, args.distance, teeth=args.teeth, module=args.module, out=args.out)
+    print(res.summary())
+    return 0
+
+
 # ----- registry ---------------------------------------------------------------------------
-ADDERS = [_add_demo, _add_simulate, _add_sim, _add_metric, _add_db, _add_synthesize, _add_drive, _add_bench]
+ADDERS = [_add_demo, _add_simulate, _add_sim, _add_metric, _add_db, _add_synthesize, _add_drive, _add_bench,
+          _add_export, _add_gears]
 
 
 def build_parser() -> argparse.ArgumentParser:

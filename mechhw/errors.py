@@ -104,3 +104,33 @@ class DeviceFault(DeviceError):
 
 class PortLost(DeviceError):
     """The serial port vanished mid-run."""
+
+
+class FabricationError(MechhwError):
+    """A design cannot be turned into printable parts (names the part, pin or layer)."""
+
+    exit_code = 3
+
+
+class GearError(MechhwError):
+    """Gears cannot be made as asked: names the gear (or pair) and the constraint or field that binds."""
+
+    exit_code = 3
+
+    def __init__(self, where: str, constraint: str, message: str):
+        self.where, self.constraint, self.message = where, constraint, message
+        super().__init__(f"{where}: {constraint}: {message}")
+
+
+class GearTrainError(GearError):
+    """A pair of gears could not be connected by a gear train (the binding constraint is named)."""
+
+    def __init__(self, pair: tuple[str, str], constraint: str, message: str):
+        self.pair = tuple(pair)
+        super().__init__(f"gear pair {pair[0]} -> {pair[1]}", constraint, message)
+
+
+class ProfileError(GearError, ValueError):
+    """A phase profile or non-circular pair is not realisable (not increasing, teeth that do not fit)."""
+
+    exit_code = 2

@@ -1,4 +1,4 @@
-"""Progress reporting for long work: a stage banner and a terminal progress bar (stderr)."""
+"""Progress reporting for long jobs: a stage banner (stdout) and a progress bar (tqdm, stderr)."""
 
 from __future__ import annotations
 
@@ -6,51 +6,38 @@ import contextlib
 import sys
 import time
 
+__all__ = ["bar", "stage"]
+
 
 @contextlib.contextmanager
-def stage(what: str):
-    t = time.perf_counter()
+def stage(what: str, clock=time.perf_counter):
+    """Print ``- what ...`` before the block and its duration in s after it."""
+    t = clock()
     print(f"- {what} ...", flush=True)
     yield
-    print(f"  ({time.perf_counter() - t:.2f} s)", flush=True)
+    print(f"  ({clock() - t:.2f} s)", flush=True)
 
 
-class Bar:
-    """``with Bar(total, 'building') as bar: bar.update(n)`` draws ``[#####.....] 50%`` on stderr."""
+class _Bar:
+    """``update(n, info)`` on a tqdm bar: n more done, ``info`` shown after the counts."""
 
-    def __init__(self, total: int, label: str = "", stream=None, width: int = 30):
-        self.total, self.label, self.width = max(int(total), 1), label, width
-        self.stream = stream or sys.stderr
-        self.n = 0
-        self.t0 = time.perf_counter()
-        self._last = 0.0
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-
-    def __enter__(self):
-        self._draw(force=True)
-        return self
-
-    def __exit__(self, *exc):
-        self._draw(force=True)
-        self.stream.write("\n")
-        self.stream.flush()
-        return False
+    def __init__(self, t):
+        self._t = t
 
     def update(self, n: int = 1, info: str = "") -> None:
-        self.n = min(self.total, self.n + n)
-        self.info = info
-        self._draw()
+        if info:
+            self._t.set_postfix_str(info, refresh=False)
+        self._t.update(n)
 
-    def _draw(self, force: bool = False) -> None:
-        now = time.perf_counter()
-        if not force and now - self._last < (0.1 if self.tty else 2.0):
-            return
-        self._last = now
-        frac = self.n / self.total
-        full = int(frac * self.width)
-        el = now - self.t0
-        eta = el / frac - el if frac > 0 else 0.0
-        info = getattr(self, "info", "")
-        line = f"{self.label} [{'#' * full}{'.' * (self.width - full)}] {100 * frac:5.1f}% {self.n}/{self.total} {el:.0f}s eta {eta:.0f}s {info}"
-        self.stream.write(("\r" if self.tty else "") + line + ("" if self.tty else "\n"))
-        self.stream.flush()
+
+@contextlib.contextmanager
+def bar(total: int, label: str = "", stream=None):
+    """A progress bar of ``total`` steps on ``stream`` (default stderr): redrawn at most every
+    0.1 s on a terminal, every 2 s (one line each) elsewhere, e.g. a CI log."""
+    from tqdm import tqdm
+
+    stream = stream or sys.stderr
+    tty = hasattr(stream, "isatty") and stream.isatty()
+    with tqdm(total=max(int(total), 1), desc=label, file=stream, mininterval=0.1 if tty else 2.0,
+              dynamic_ncols=tty, ncols=None if tty else 100, ascii=not tty, leave=True) as t:
+        yield _Bar(t)

@@ -7,8 +7,9 @@ import pytest
 
 from mechhw.cli import main
 from mechhw.design import database as D
+from mechhw.files import database as FD
 from mechhw.design import mechanisms as M
-from mechhw.design import targets
+from mechhw.files import target as targets
 from mechhw.design.synthesis import curve_distance
 from mechhw.design.solver import simulate
 from mechhw.files import load_assembly
@@ -91,7 +92,8 @@ BAD = {
     "text.csv": ("x,y\n" + "1,2\n" * 6 + "one,2\n", "expected a number"),
     "empty.svg": ("<svg xmlns='http://www.w3.org/2000/svg'></svg>", "no <path"),
     "broken.svg": ("<svg><path d='M 0 0 L", "not valid SVG"),
-    "arc.svg": ("<svg><path d='M 0 0 A 5 5 0 0 1 10 0 Z'/></svg>", "unsupported path command"),
+    "junk.svg": ("<svg><path d='M 0 0 L 5 5 X 3 Z'/></svg>", "unexpected characters"),
+    "dot.svg": ("<svg><path d='M 3 3 L 3 3 L 3 3 Z'/></svg>", "zero length"),
 }
 
 
@@ -130,6 +132,6 @@ def test_db_build_command(tmp_path, capsys):
     assert main(["db", "build", "--types", "geared_slider_r2", "--max-per-type", "40", "--workers", "1",
                  "--out", str(out)]) == 0
     assert "wrote 40 curves" in capsys.readouterr().out
-    db = D.load(out)
+    db = FD.load_database(out)
     assert db.types == ("geared_slider_r2",) and len(db) == 40
     assert main(["db", "build", "--types", "nope", "--out", str(out)]) == 2

@@ -10,8 +10,12 @@ import pytest
 
 pytest.importorskip("dynamixel_sdk")
 
-from mechhw.drive import drive, run_plot  # noqa: E402
-from mechhw.drivers import load_device_config  # noqa: E402
+from mechhw.design.dynamics import driver_torque  # noqa: E402
+from mechhw.design.solver import cycle_phases, simulate  # noqa: E402
+from mechhw.files.assembly import load_assembly  # noqa: E402
+from mechhw.files.device import load_device_config  # noqa: E402
+from mechhw.jobs.drive import design_load, drive  # noqa: E402
+from mechhw.render.drive import run_plot  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEVICE = ROOT / "configs" / "devices" / "sim-xm430.toml"
@@ -74,3 +78,16 @@ def test_too_weak_a_motor_exits_3_before_touching_the_device(tmp_path):
                         "--log", str(log)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 3 and "cannot turn the crank past phase" in r.stderr and "0.49 N m" in r.stderr
     assert not log.exists()
+
+
+def test_design_load_is_the_constant_speed_torque_at_any_speed():
+    """The simulated servo's built-in load, G + 1/2 M' w^2 (Lagrange form), against the
+    driver torque from the power balance (``driver_torque``, another computation) at 10,
+    20 and 35 rpm; periodic in phase and even in speed."""
+    traj = simulate(load_assembly(ROOT / "configs" / "examples" / "fourbar.toml"), cycle_phases(90))
+    load = design_load(traj)
+    for rpm in (10.0, 20.0, 35.0):
+        want = driver_torque(traj, rpm)
+        got = np.array([load(p, rpm / 60.0) for p in traj.phases])
+        assert np.abs(got - want).max() <= 1e-3 * np.abs(want).max()
+    assert load(traj.phases[7] + 3.0, -20.0 / 60.0) == pytest.approx(load(traj.phases[7], 20.0 / 60.0))

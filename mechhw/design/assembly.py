@@ -172,16 +172,5 @@ class Assembly:
         return list(self.connections) + extra
 
     def drivers(self) -> list[Driver]:
-        return [c for c in self.connections if isinstance(c, Driver)]
+        return [c for c in self.connections if type(c) is Driver]
 
-
-def connection_label(conn: Connection, k: int) -> str:
-    """A short human name for messages: ``pin#2 crank.B-coupler.B``."""
-    if isinstance(conn, (Pin, PointOnLine)):
-        kind = "pin" if isinstance(conn, Pin) else "point_on_line"
-        return f"{kind}#{k} {conn.a}-{conn.b}"
-    if isinstance(conn, Phase):
-        return f"phase#{k} {conn.a}-{conn.b}"
-    if isinstance(conn, Fixed):
-        return f"fixed#{k} {conn.component}"
-    return f"driver#{k} {conn.component}"

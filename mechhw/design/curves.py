@@ -35,6 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from mechhw.design.placement import Similarity
 from mechhw.errors import MechhwError
 
 __all__ = [
@@ -582,11 +583,9 @@ def distance(curve_a, curve_b, A, anchor_a=None, anchor_b=None, n: int = N_SAMPL
 
 # ----- alignment (Sec. 4: place a database mechanism onto the user's curve) ---------------
 class Alignment(NamedTuple):
-    """Similarity transform mapping a source curve onto a target: x -> scale R x + t."""
+    """The similarity mapping a source curve onto a target (x -> scale R x + t), and the fit."""
 
-    scale: float
-    R: np.ndarray  # (2, 2) rotation, det +1
-    t: np.ndarray  # (2,) target unit
+    similarity: Similarity  # 2-D, R det +1, t in target units
     offset: int  # resampled source point (k + offset) % N pairs with target point k
     aligned: np.ndarray  # (n, 2) the original source points, transformed
     rms: float  # root mean square of the N paired residuals, target unit
@@ -618,8 +617,8 @@ def align(source, target, n_samples: int | None = None) -> Alignment:
     zbest = z[offset]
     scale = float(np.abs(zbest) / naa)
     phi = float(np.angle(zbest))
-    R = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
-    t = mb - scale * R @ ma
-    fitted = scale * np.roll(a, -offset, axis=0) @ R.T + t  # paired with b point by point
+    sim = Similarity.planar(scale, phi, np.zeros(2))
+    sim.t = mb - scale * sim.R @ ma
+    fitted = sim.apply(np.roll(a, -offset, axis=0))  # paired with b point by point
     rms = float(np.sqrt(((fitted - b) ** 2).sum(axis=1).mean()))
-    return Alignment(scale, R, t, offset, scale * src @ R.T + t, rms)
+    return Alignment(sim, offset, sim.apply(src), rms)

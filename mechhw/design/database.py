@@ -23,25 +23,23 @@ target by a similarity (``curves.align``: scale, rotation, translation, start of
 optionally discards mechanisms whose aligned bounding box (every point of every component
 over a cycle, from the solver) does not fit a gear box ``(W, H)`` mm, and returns the best k.
 
-File: NPZ, no pickle (loads with ``allow_pickle=False``), ``format = FORMAT``; keys in
-:func:`save`.
+The file (NPZ, no pickle) is read and written by ``mechhw.files.database``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import multiprocessing
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from mechhw.design import curves as cv
 from mechhw.design import mechanisms as mech
-from mechhw.errors import InputError, MechhwError
+from mechhw.design.placement import Similarity
+from mechhw.errors import MechhwError
 
 __all__ = [
     "DEFAULT_RADIUS",
@@ -51,14 +49,9 @@ __all__ = [
     "MotionDatabase",
     "TypeSamples",
     "build",
-    "cache_path",
     "close_pairs",
-    "default_database",
     "explore",
-    "load",
     "query",
-    "save",
-    "swept_extent",
     "swept_points",
 ]
 
@@ -315,59 +308,6 @@ class MotionDatabase:
                               int(getattr(metric, "version", 1)), seed, stats)
 
 
-_STAT_KEYS = ("probes", "infeasible", "rejected", "accepted", "seconds", "saturated")
-
-
-def save(db: MotionDatabase, path, compact: bool = False) -> None:
-    """Write ``db`` as NPZ (no object arrays). ``compact``: float32 curves, no descriptors
-    (recomputed on load; the shipped database uses it to stay small).
-
-    Keys: format, kind, types (T,) str, type_index (B,), params (B, kmax), curves (B, n, 2),
-    anchors (B, 2), weights (8,), radius, metric_version, seed, stat_<key> (T,) per type,
-    and unless compact desc_* / shape_* (``Descriptors.to_arrays``).
-    """
-    arr = dict(format=np.int64(FORMAT), kind=np.str_(KIND), types=np.array(db.types, dtype=str),
-               type_index=db.type_index.astype(np.int32), params=db.params,
-               curves=db.curves.astype(np.float32 if compact else np.float64), anchors=db.anchors,
-               weights=np.asarray(db.weights, float), radius=np.float64(db.radius),
-               metric_version=np.int64(db.metric_version), seed=np.int64(db.seed))
-    for key in _STAT_KEYS:
-        arr["stat_" + key] = np.array([db.stats.get(t, {}).get(key, 0) for t in db.types], dtype=float)
-    if not compact:
-        arr.update(db.descriptors.to_arrays("desc_"))
-        arr.update(db.shape.to_arrays("shape_"))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
-    (np.savez_compressed if compact else np.savez)(tmp, **arr)
-    os.replace(tmp, path)
-
-
-def load(path) -> MotionDatabase:
-    """Read a database NPZ written by :func:`save` (``allow_pickle=False``)."""
-    try:
-        z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as e:
-        raise InputError(path, "", f"cannot read a motion database: {e}") from None
-    with z:
-        keys = set(z.files)
-        need = {"format", "types", "type_index", "params", "curves", "anchors", "weights", "radius"}
-        if not need <= keys:
-            raise InputError(path, ", ".join(sorted(need - keys)), "missing in the motion database")
-        if int(z["format"]) != FORMAT:
-            raise InputError(path, "format", f"expected {FORMAT}, got {int(z['format'])}")
-        types = tuple(str(t) for t in z["types"])
-        stats = {t: {k: (bool(z["stat_" + k][i]) if k == "saturated" else
-                         float(z["stat_" + k][i]) if k == "seconds" else int(z["stat_" + k][i]))
-                     for k in _STAT_KEYS if "stat_" + k in keys} for i, t in enumerate(types)}
-        desc = cv.Descriptors.from_arrays(z, "desc_") if "desc_features" in keys else None
-        shape = cv.Descriptors.from_arrays(z, "shape_") if "shape_features" in keys else None
-        return MotionDatabase(types, z["type_index"].astype(int), z["params"].astype(float),
-                              z["curves"].astype(float), z["anchors"].astype(float), z["weights"].astype(float),
-                              float(z["radius"]), int(z["metric_version"]) if "metric_version" in keys else 1,
-                              int(z["seed"]) if "seed" in keys else 0, stats, desc, shape)
-
-
 # ----- building (process pool over types) -----------------------------------------------------------
 def _explore_job(args):
     """Top-level (spawn-safe) worker: explore one type, report progress through a queue."""
@@ -380,14 +320,14 @@ def _explore_job(args):
 
 
 def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0, radius: float = DEFAULT_RADIUS,
-          metric=None, progress: bool = False, **explore_kwargs) -> MotionDatabase:
+          metric=None, progress: Callable[[int, str], None] | None = None, **explore_kwargs) -> MotionDatabase:
     """Explore every type (default the 8 ``mechanisms.DATABASE_TYPES``) into one database.
 
-    ``workers > 1`` explores the types in a spawn-context process pool; ``progress`` draws a
-    bar on stderr (accepted curves of all types).
+    ``workers > 1`` explores the types in a spawn-context process pool; ``progress(n, type)``
+    is called with the number of newly accepted curves of a type (of at most
+    ``max_per_type * len(types)`` in all).
     """
     from mechhw.design import metric as metric_mod
-    from mechhw.progress import Bar
 
     types = list(types or mech.DATABASE_TYPES)
     for t in types:
@@ -396,17 +336,14 @@ def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0,
     metric = metric or metric_mod.default_metric()
     kwargs = dict(max_curves=max_per_type, radius=radius, seed=seed, **explore_kwargs)
     results: dict[str, TypeSamples] = {}
-    bar = Bar(max_per_type * len(types), "db build", stream=None) if progress else None
-    if bar:
-        bar.__enter__()
-    try:
-        if workers <= 1 or len(types) == 1:
-            for t in types:
-                results[t] = explore(t, metric=metric, progress=(lambda n, t=t: bar.update(n, t)) if bar else None,
-                                     **kwargs)
-        else:
-            ctx = multiprocessing.get_context("spawn")
-            mgr = ctx.Manager() if bar else None  # progress messages from the workers
+    if workers <= 1 or len(types) == 1:
+        for t in types:
+            results[t] = explore(t, metric=metric, progress=(lambda n, t=t: progress(n, t)) if progress else None,
+                                 **kwargs)
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        mgr = ctx.Manager() if progress else None  # progress messages from the workers
+        try:
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
                 q = mgr.Queue() if mgr else None
                 futs = {pool.submit(_explore_job, (t, kwargs, metric.weights, q)): t for t in types}
@@ -418,48 +355,13 @@ def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0,
                     pending -= done
                     while q is not None and not q.empty():
                         t, n = q.get()
-                        bar.update(n, t)
+                        progress(n, t)
                     if pending:
                         time.sleep(0.05)
+        finally:
             if mgr:
                 mgr.shutdown()
-    finally:
-        if bar:
-            bar.__exit__(None, None, None)
     return MotionDatabase.from_samples([results[t] for t in types], metric, radius, seed)
-
-
-# ----- default database -------------------------------------------------------------------------------
-def cache_path() -> Path:
-    """Where ``mechhw db build`` writes the full database by default (XDG cache)."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "mechhw" / f"motion_db_v{FORMAT}.npz"
-
-
-def shipped_path() -> Path:
-    from importlib import resources
-
-    return Path(str(resources.files("mechhw") / "data" / SHIPPED))
-
-
-_DEFAULT: dict = {}
-
-
-def default_database(metric=None) -> MotionDatabase:
-    """The user's full database (``cache_path()``) if built, else the small shipped one.
-
-    A database explored with other metric weights than ``metric`` (default: the shipped
-    metric) is still used, but its descriptors are consistent only with its own weights; the
-    query uses the weights given to it.
-    """
-    for p in (cache_path(), shipped_path()):
-        if p.exists():
-            key = (str(p), p.stat().st_mtime)
-            if key not in _DEFAULT:
-                _DEFAULT.clear()
-                _DEFAULT[key] = load(p)
-            return _DEFAULT[key]
-    raise DatabaseError("no motion database: run `mechhw db build` (writes " + str(cache_path()) + ")")
 
 
 # ----- mechanism extent (gear box test) ---------------------------------------------------------------
@@ -482,19 +384,11 @@ def swept_points(assemblies, steps: int = 72) -> np.ndarray:
     return flat
 
 
-def swept_extent(assemblies, steps: int = 72) -> np.ndarray:
-    """Bounding boxes (B, 4) = (xmin, ymin, xmax, ymax) mm of :func:`swept_points`."""
-    flat = swept_points(assemblies, steps)
-    return np.concatenate([flat.min(1), flat.max(1)], axis=1)
-
-
 def _all_points(model, states: np.ndarray) -> np.ndarray:
     """World positions (B, T, P, 3) of every referenced point from full states (B, T, N, 6)."""
-    from mechhw.design.constraints import Spatial
+    from mechhw.design.sweep import model_points
 
-    R, _ = Spatial.rotations(states[..., model.point_comp, :])  # (B, T, P, 3, 3)
-    x = model.params.points[:, None]  # (B, 1, P, 3)
-    return states[..., model.point_comp, :3] + np.einsum("btpij,btpj->btpi", R, np.broadcast_to(x, R.shape[:-1]))
+    return model_points(model, states)
 
 
 # ----- query ----------------------------------------------------------------------------------------------
@@ -511,9 +405,7 @@ class Match:
     params: np.ndarray
     index: int
     distance: float
-    scale: float
-    rotation: np.ndarray  # (2, 2)
-    translation: np.ndarray  # (2,)
+    similarity: Similarity  # 2-D: mechanism frame -> target (mm)
     offset: int
     rms: float
     curve: np.ndarray
@@ -522,7 +414,7 @@ class Match:
 
     @property
     def angle(self) -> float:
-        return float(np.arctan2(self.rotation[1, 0], self.rotation[0, 0]))
+        return self.similarity.angle
 
 
 def _check_target(target) -> np.ndarray:
@@ -581,7 +473,7 @@ def query(db: MotionDatabase, target, k: int = 5, anchor=None, gearbox=None, met
         for d, i, rev in order[s:s + chunk]:
             xt = x[::-1] if rev else x
             al = cv.align(db.curves[i], xt)
-            part.append(Match(db.type_of(i), db.params_of(i), i, d, al.scale, al.R, al.t, al.offset, al.rms,
+            part.append(Match(db.type_of(i), db.params_of(i), i, d, al.similarity, al.offset, al.rms,
                               al.aligned, rev))
         matches += _fit_gearbox(part, gearbox) if gearbox is not None else part
         if len(matches) >= k:
@@ -599,7 +491,7 @@ def _fit_gearbox(matches: list[Match], gearbox) -> list[Match]:
         pts = swept_points([mt.build_fn(matches[j].params) for j in js])
         for j, q in zip(js, pts):
             m = matches[j]
-            placed = m.scale * q @ m.rotation.T + m.translation
+            placed = m.similarity.apply(q)
             m.extent = np.concatenate([placed.min(0), placed.max(0)])
     keep = [m for m in matches if m.extent is not None and np.all(np.isfinite(m.extent))
             and m.extent[2] - m.extent[0] <= W and m.extent[3] - m.extent[1] <= H]

@@ -15,16 +15,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from mechhw.design.constraints import Spatial
+from mechhw.design import sweep
 from mechhw.design.sensitivity import phase_tangent
 from mechhw.design.solver import Trajectory, solve_at
 
 
 def _com_and_rotation(model, states):
-    """World centres of mass (T, N, 3) mm and rotations (T, N, 3, 3)."""
-    R, _ = Spatial.rotations(states)
-    com = model.params.com[0]
-    return states[..., :3] + np.einsum("tnij,nj->tni", R, com), R
+    """World centres of mass (T, N, 3) mm and rotations (T, N, 3, 3) of states (T, N, 6)."""
+    R = sweep.rotations(states)
+    return sweep.centres_of_mass(model, states[None], R[None])[0], R
 
 
 def _three_point_states(traj: Trajectory, h: float):

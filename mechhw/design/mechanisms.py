@@ -140,9 +140,6 @@ class MechanismType:
                 out[i] = r
         return out
 
-    def valid(self, p) -> bool:
-        return self.check(p) is None
-
     def valid_batch(self, P) -> np.ndarray:
         """``(B,)`` bool: which rows of ``P (B, k)`` pass ``check``."""
         return np.array([r is None for r in self.check_batch(P)], dtype=bool)

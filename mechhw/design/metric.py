@@ -10,25 +10,24 @@ difference vector (``curves.squared_differences``: six features, d_pos^2, d_angl
 with SLSQP and analytic Jacobians. ``||.||_A >= gamma`` is imposed as ``D_kl . A >= gamma^2``
 (same feasible set, linear, so the Jacobian is the constant matrix of squared differences).
 
-Files: a pairs file (JSON, format 1, docs/metric.md) and a metric file (JSON, format 1);
-``default_metric()`` loads the shipped ``mechhw/data/metric.json``, trained on
-``mechhw/data/metric_pairs.json`` which ``make_training_pairs()`` regenerates exactly.
+The pairs and metric files (JSON, format 1, docs/metric.md) are read and written by
+``mechhw.files.metric``. ``default_metric()`` is the metric shipped in the package
+(``mechhw/data/metric.json``), trained on ``mechhw/data/metric_pairs.json``, which
+``make_training_pairs()`` regenerates exactly.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass, field, replace
 from importlib import resources
-from pathlib import Path
 
 import numpy as np
 from scipy.optimize import minimize
 
 from mechhw.design import curves as cv
-from mechhw.errors import InputError, MechhwError
+from mechhw.errors import MechhwError
 
 __all__ = [
     "CLASSES",
@@ -42,15 +41,11 @@ __all__ = [
     "default_metric",
     "family_curve",
     "fit_weights",
-    "load_metric",
-    "load_pairs",
     "make_training_pairs",
     "pair_terms",
     "propose_pairs",
     "random_curves",
     "retrain",
-    "save_metric",
-    "save_pairs",
     "to_reconfirm",
     "train",
 ]
@@ -68,7 +63,7 @@ class TrainingError(MechhwError):
     exit_code = 2
 
 
-# ----- the metric and its file ------------------------------------------------------------
+# ----- the metric ------------------------------------------------------------------
 @dataclass(frozen=True)
 class Metric:
     """Diagonal curve metric: weights (8,) >= 0 over ``NAMES``; gamma, k_reg as trained.
@@ -92,88 +87,14 @@ class Metric:
             raise ValueError(f"weights must be {len(NAMES)} finite values >= 0, got {w}")
         object.__setattr__(self, "weights", w)
 
-    def to_json(self) -> dict:
-        """The metric file content (format 1)."""
-        return {
-            "format": FORMAT,
-            "kind": "mechhw curve metric",
-            "version": int(self.version),
-            "names": list(self.names),
-            "weights": [float(x) for x in self.weights],
-            "gamma": float(self.gamma),
-            "k_reg": float(self.k_reg),
-            "n_samples": int(self.n_samples),
-            "thresholds": [t * float(self.gamma) for t in THRESHOLDS],
-            "info": self.info,
-        }
-
-
-def _fail(file, fld, msg):
-    raise InputError(file, fld, msg)
-
-
-def metric_from_json(data, file="<metric>") -> Metric:
-    """Validate a parsed metric file; raises InputError naming the field."""
-    if not isinstance(data, dict):
-        _fail(file, "", "expected a JSON object")
-    if data.get("format") != FORMAT:
-        _fail(file, "format", f"expected {FORMAT}, got {data.get('format')!r}")
-    names = data.get("names")
-    if list(names or []) != list(NAMES):
-        _fail(file, "names", f"expected {list(NAMES)}")
-    try:
-        w = np.asarray(data["weights"], dtype=float)
-    except (KeyError, TypeError, ValueError):
-        _fail(file, "weights", f"expected a list of {len(NAMES)} numbers")
-    if w.shape != (len(NAMES),) or not np.isfinite(w).all() or (w < 0).any():
-        _fail(file, "weights", f"expected {len(NAMES)} finite numbers >= 0")
-    out = {}
-    for key, kind, ok, need in (("gamma", float, lambda v: v > 0, "> 0"),
-                                ("k_reg", float, lambda v: v >= 0, ">= 0"),
-                                ("version", int, lambda v: v >= 1 and v == int(v), "an integer >= 1"),
-                                ("n_samples", int, lambda v: v >= 4 and v == int(v), "an integer >= 4")):
-        v = data.get(key, getattr(Metric, key, None))
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or not ok(v):
-            _fail(file, key, f"expected {need}, got {v!r}")
-        out[key] = kind(v)
-    return Metric(w, info=dict(data.get("info", {})), **out)
-
-
-def _read_json(path):
-    """A JSON file's content (InputError naming the file, or the line of a syntax error)."""
-    try:
-        return json.loads(Path(path).read_text())
-    except OSError as e:
-        _fail(path, "", f"cannot read: {e.strerror}")
-    except json.JSONDecodeError as e:
-        _fail(path, f"line {e.lineno}", f"not JSON: {e.msg}")
-
-
-def load_metric(path) -> Metric:
-    """Read a metric JSON file (InputError on a malformed one)."""
-    return metric_from_json(_read_json(path), path)
-
-
-def save_metric(metric: Metric, path) -> None:
-    """Write a metric JSON file atomically (a half-written file never replaces a good one)."""
-    _write_json(path, metric.to_json())
-
 
 def default_metric() -> Metric:
-    """The shipped metric (``mechhw/data/metric.json``)."""
-    ref = resources.files("mechhw") / "data" / "metric.json"
-    return metric_from_json(json.loads(ref.read_text()), "mechhw/data/metric.json")
+    """The metric shipped in the package (``mechhw/data/metric.json``, package data)."""
+    d = json.loads((resources.files("mechhw") / "data" / "metric.json").read_text())
+    return Metric(np.asarray(d["weights"], float), gamma=float(d["gamma"]), k_reg=float(d["k_reg"]),
+                  version=int(d["version"]), n_samples=int(d["n_samples"]), info=dict(d.get("info", {})))
 
 
-def _write_json(path, data) -> None:
-    _write_text(path, json.dumps(data, indent=1) + "\n")
-
-
-def _write_text(path, text: str) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 # ----- labelled pairs ---------------------------------------------------------------------
@@ -203,110 +124,7 @@ class PairSet:
         keep = np.setdiff1d(np.arange(len(self)), np.asarray(indices, int))
         return PairSet(self.curves, self.anchors, self.pairs[keep], self.similar[keep], dict(self.meta))
 
-    def to_json(self, decimals: int = 3) -> dict:
-        """Pairs file content (format 1), curves stored once and referenced by index."""
-        curves = []
-        for i, c in enumerate(self.curves):
-            entry = {"points": np.round(c, decimals).tolist(),
-                     "anchor": np.round(self.anchors[i], decimals).tolist()}
-            tags = self.meta.get("tags")
-            if tags:
-                entry.update(tags[i])
-            curves.append(entry)
-        meta = {k: v for k, v in self.meta.items() if k != "tags"}
-        return {"format": FORMAT, "kind": "mechhw metric pairs", **meta, "curves": curves,
-                "pairs": [{"a": int(a), "b": int(b), "label": "similar" if s else "dissimilar"}
-                          for (a, b), s in zip(self.pairs, self.similar)]}
 
-
-def _parse_curve(obj, file, where):
-    if not isinstance(obj, dict) or "points" not in obj:
-        _fail(file, where, "expected an object with 'points' (list of [x, y]) and 'anchor'")
-    try:
-        pts = np.asarray(obj["points"], dtype=float)
-    except (TypeError, ValueError):
-        _fail(file, where + ".points", "expected a list of [x, y] number pairs")
-    if pts.ndim != 2 or pts.shape[1] not in (2, 3) or len(pts) < 3:
-        _fail(file, where + ".points", f"expected >= 3 points of 2 or 3 coordinates, got shape {pts.shape}")
-    if not np.isfinite(pts).all():
-        _fail(file, where + ".points", "contains a non-finite number")
-    try:
-        anc = np.asarray(obj.get("anchor", [0.0] * pts.shape[1]), dtype=float)
-    except (TypeError, ValueError):
-        _fail(file, where + ".anchor", "expected [x, y]")
-    if anc.shape != (pts.shape[1],) or not np.isfinite(anc).all():
-        _fail(file, where + ".anchor", f"expected {pts.shape[1]} finite numbers")
-    ext = np.ptp(pts, axis=0).max()
-    if not ext > 0:
-        _fail(file, where + ".points", "all points coincide: the curve has no extent")
-    if pts.shape[1] == 3:
-        p2, a2, _ = cv.project_to_plane(pts, anc)
-        return p2, a2
-    return pts, anc
-
-
-def pairs_from_json(data, file="<pairs>") -> PairSet:
-    """Validate a parsed pairs file (schema: docs/metric.md); raises InputError naming the field."""
-    if not isinstance(data, dict):
-        _fail(file, "", "expected a JSON object with 'pairs'")
-    if data.get("format", FORMAT) != FORMAT:
-        _fail(file, "format", f"expected {FORMAT}, got {data.get('format')!r}")
-    table = data.get("curves", [])
-    if not isinstance(table, list):
-        _fail(file, "curves", "expected a list of curve objects")
-    curves, anchors = [], []
-    for i, obj in enumerate(table):
-        p, a = _parse_curve(obj, file, f"curves[{i}]")
-        curves.append(p)
-        anchors.append(a)
-    raw = data.get("pairs")
-    if not isinstance(raw, list) or not raw:
-        _fail(file, "pairs", "expected a non-empty list of {a, b, label}")
-    pairs, similar = [], []
-    for k, pr in enumerate(raw):
-        where = f"pairs[{k}]"
-        if not isinstance(pr, dict):
-            _fail(file, where, "expected an object {a, b, label}")
-        ends = []
-        for side in ("a", "b"):
-            ref = pr.get(side)
-            if isinstance(ref, bool) or ref is None:
-                _fail(file, f"{where}.{side}", "missing: a curve index or an inline curve object")
-            if isinstance(ref, int):
-                if not 0 <= ref < len(table):
-                    have = f"0..{len(table) - 1}" if table else "none: the file has no 'curves' list"
-                    _fail(file, f"{where}.{side}", f"curve index {ref} out of range ({have})")
-                ends.append(ref)
-            else:
-                p, a = _parse_curve(ref, file, f"{where}.{side}")
-                curves.append(p)
-                anchors.append(a)
-                ends.append(len(curves) - 1)
-        label = pr.get("label")
-        if label not in ("similar", "dissimilar"):
-            _fail(file, f"{where}.label", f"expected 'similar' or 'dissimilar', got {label!r}")
-        pairs.append(ends)
-        similar.append(label == "similar")
-    meta = {k: data[k] for k in ("description", "unit", "generator") if k in data}
-    return PairSet(curves, np.asarray(anchors, float).reshape(-1, 2), np.asarray(pairs, int),
-                   np.asarray(similar, bool), meta)
-
-
-def load_pairs(path) -> PairSet:
-    """Read a labelled-pairs JSON file (InputError on a malformed one)."""
-    return pairs_from_json(_read_json(path), path)
-
-
-def save_pairs(pairs: PairSet, path, decimals: int = 3) -> None:
-    """Write a labelled-pairs JSON file (format 1) atomically, one curve or pair per line."""
-    data = pairs.to_json(decimals)
-    head = {k: v for k, v in data.items() if k not in ("curves", "pairs")}
-    lines = ["{"] + [f" {json.dumps(k)}: {json.dumps(v)}," for k, v in head.items()]
-    for key in ("curves", "pairs"):
-        rows = [json.dumps(r, separators=(",", ":")) for r in data[key]]
-        lines.append(f' "{key}": [\n  ' + ",\n  ".join(rows) + "\n ]" + ("," if key == "curves" else ""))
-    lines.append("}")
-    _write_text(path, "\n".join(lines) + "\n")
 
 
 def describe_all(curves, anchors, n: int = cv.N_SAMPLES) -> cv.Descriptors:

@@ -17,15 +17,8 @@ import dataclasses
 
 import numpy as np
 
-from mechhw.design.assembly import (
-    Assembly,
-    Driver,
-    Fixed,
-    Phase,
-    Pin,
-    PointOnLine,
-    connection_label,
-)
+from mechhw.design.assembly import Assembly
+from mechhw.design.kinds import KINDS, kind_of
 from mechhw.errors import AssemblyError
 
 _DOF_NAMES = ("x", "y", "z", "gamma (about x)", "beta (about y)", "alpha (phase, about z)")
@@ -59,9 +52,13 @@ class Params:
         return Params(**{f.name: getattr(self, f.name)[idx] for f in dataclasses.fields(self)})
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(eq=False)
 class Model:
-    """Topology of an assembly, compiled once. ``params`` has batch size B."""
+    """Topology of an assembly, compiled once. ``params`` has batch size B.
+
+    A plain value: nothing is cached on it (the solver keeps what it derives in
+    ``solver.prepare``); models compare and hash by identity.
+    """
 
     name: str
     comp_names: list[str]
@@ -91,6 +88,8 @@ class Model:
     params: Params
     planar: bool = False
     fixed_comps: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, int))
+    # per connection kind (kinds.KINDS name), the labels of its connections in compile order
+    conn_labels: dict = dataclasses.field(default_factory=dict)
 
     def chartable(self) -> np.ndarray:
         """(N,) bool: components whose tilt may be folded into a chart (no fixed-state rows:
@@ -134,122 +133,97 @@ def _unit(v: np.ndarray, what: str) -> np.ndarray:
     return v / n
 
 
-def compile_assembly(asm: Assembly) -> Model:
-    """Compile one Assembly into a Model with batch size 1."""
-    comp_idx = asm.index()
-    if len(comp_idx) != len(asm.components):
-        raise AssemblyError("two components share a name")
-    point_names: list[str] = []
-    point_local: list[np.ndarray] = []
-    point_comp: list[int] = []
-    point_idx: dict[tuple[str, str], int] = {}
+class _Context:
+    """What a kind's ``compile`` needs: point and component indices, unit vectors, errors."""
 
-    def pref(ref, where: str) -> int:
+    def __init__(self, asm: Assembly):
+        self.asm = asm
+        self.comp_idx = asm.index()
+        self.point_names: list[str] = []
+        self.point_local: list[np.ndarray] = []
+        self.point_comp: list[int] = []
+        self.point_idx: dict[tuple[str, str], int] = {}
+
+    @staticmethod
+    def fail(msg: str):
+        raise AssemblyError(msg)
+
+    unit = staticmethod(_unit)
+
+    def pref(self, ref, where: str) -> int:
         key = (ref.component, ref.point)
-        if key in point_idx:
-            return point_idx[key]
-        if ref.component not in comp_idx:
+        if key in self.point_idx:
+            return self.point_idx[key]
+        if ref.component not in self.comp_idx:
             raise AssemblyError(f"{where}: unknown component '{ref.component}'")
-        comp = asm.components[comp_idx[ref.component]]
+        comp = self.asm.components[self.comp_idx[ref.component]]
         if ref.point not in comp.points:
             raise AssemblyError(f"{where}: component '{ref.component}' has no point '{ref.point}'")
-        point_idx[key] = len(point_names)
-        point_names.append(f"{ref.component}.{ref.point}")
-        point_local.append(comp.points[ref.point])
-        point_comp.append(comp_idx[ref.component])
-        return point_idx[key]
+        self.point_idx[key] = len(self.point_names)
+        self.point_names.append(f"{ref.component}.{ref.point}")
+        self.point_local.append(comp.points[ref.point])
+        self.point_comp.append(self.comp_idx[ref.component])
+        return self.point_idx[key]
 
-    def cref(name: str, where: str) -> int:
-        if name not in comp_idx:
+    def cref(self, name: str, where: str) -> int:
+        if name not in self.comp_idx:
             raise AssemblyError(f"{where}: unknown component '{name}'")
-        return comp_idx[name]
+        return self.comp_idx[name]
 
-    pins, pols, phases, fixeds, drivers = [], [], [], [], []
+
+def compile_assembly(asm: Assembly) -> Model:
+    """Compile one Assembly into a Model with batch size 1."""
+    cx = _Context(asm)
+    if len(cx.comp_idx) != len(asm.components):
+        raise AssemblyError("two components share a name")
+    entries: dict[str, list] = {name: [] for name in KINDS}
+    labels: dict[str, list[str]] = {name: [] for name in KINDS}
     for k, c in enumerate(asm.all_connections()):
-        label = connection_label(c, k)
-        if isinstance(c, Pin):
-            pa, pb = pref(c.a, label), pref(c.b, label)
-            if point_comp[pa] == point_comp[pb]:
-                raise AssemblyError(f"{label}: connects component '{c.a.component}' to itself")
-            pins.append((pa, pb, _unit(c.axis, f"{label} axis"), label))
-        elif isinstance(c, PointOnLine):
-            pa, pb = pref(c.a, label), pref(c.b, label)
-            if point_comp[pa] == point_comp[pb]:
-                raise AssemblyError(f"{label}: connects component '{c.a.component}' to itself")
-            pols.append((pa, pb, _unit(c.direction, f"{label} direction"), bool(c.lock_rotation),
-                         _unit(c.axis, f"{label} axis"), label))
-        elif isinstance(c, Phase):
-            a, b = cref(c.a, label), cref(c.b, label)
-            if a == b:
-                raise AssemblyError(f"{label}: connects component '{c.a}' to itself")
-            phases.append((a, b, float(c.ratio), float(c.offset), c.profile, label))
-        elif isinstance(c, Fixed):
-            i = cref(c.component, label)
-            comp = asm.components[i]
-            s = c.state if c.state is not None else np.concatenate([comp.position, comp.euler])
-            fixeds.append((i, bool(c.free_phase), s, label))
-        elif isinstance(c, Driver):
-            drivers.append((cref(c.component, label), float(c.ratio), float(c.offset), label))
-        else:  # pragma: no cover - the loader only builds the kinds above
-            raise AssemblyError(f"{label}: unknown connection kind {type(c).__name__}")
-    if not drivers:
+        kind = kind_of(c)
+        label = kind.label(c, k)
+        entry = kind.compile(c, cx, label)
+        entries[kind.name].append(entry)
+        labels[kind.name].append(label)
+    if not entries["driver"]:
         raise AssemblyError("no input driver: add a connection of type 'driver'")
-    marker_point = [pref(m.point, f"marker {m.name}") for m in asm.markers]
-
-    rows: list[str] = []
-    for *_, label in pins:
-        rows += [label] * 6
-    for p in pols:
-        rows += [p[-1]] * (6 if p[3] else 3)
-    for *_, label in phases:
-        rows.append(label)
-    for i, free, _, label in fixeds:
-        rows += [label] * (5 if free else 6)
-    for *_, label in drivers:
-        rows.append(label)
+    marker_point = [cx.pref(m.point, f"marker {m.name}") for m in asm.markers]
+    # constraint rows grouped by kind, in table order
+    rows = [lab for name in KINDS for lab, e in zip(labels[name], entries[name])
+            for _ in range(KINDS[name].spatial_rows(e))]
 
     n = len(asm.components)
     com = np.array([c.centre_of_mass() for c in asm.components]).reshape(n, 3)
     inertia = np.array([c.inertia if c.inertia is not None else np.zeros(3) for c in asm.components]).reshape(n, 3)
     state0 = np.array([np.concatenate([c.position, c.euler]) for c in asm.components]).reshape(n, 6)
+    model_fields, param_fields = {}, {}
+    for name, kind in KINDS.items():
+        mf, pf = kind.arrays(entries[name])
+        model_fields.update(mf)
+        param_fields.update(pf)
 
     def arr(xs, shape):
         return np.asarray(xs, dtype=float).reshape((1,) + shape)
 
     params = Params(
-        points=arr(point_local, (len(point_local), 3)),
-        pin_axis=arr([p[2] for p in pins], (len(pins), 3)),
-        pol_dir=arr([p[2] for p in pols], (len(pols), 3)),
-        pol_axis=arr([p[4] for p in pols], (len(pols), 3)),
-        ph_ratio=arr([p[2] for p in phases], (len(phases),)),
-        ph_offset=arr([p[3] for p in phases], (len(phases),)),
-        fx_state=arr([f[2] for f in fixeds], (len(fixeds), 6)),
-        drv_ratio=arr([d[1] for d in drivers], (len(drivers),)),
-        drv_offset=arr([d[2] for d in drivers], (len(drivers),)),
+        points=arr(cx.point_local, (len(cx.point_local), 3)),
         state0=state0[None],
         mass=arr([c.mass for c in asm.components], (n,)),
         com=com[None],
         inertia=inertia[None],
         gravity=arr(asm.gravity, (3,)),
+        **param_fields,
     )
-    ia = lambda xs: np.asarray(xs, dtype=int)  # noqa: E731
     model = Model(
         name=asm.name,
         comp_names=[c.name for c in asm.components],
-        point_names=point_names,
-        point_comp=ia(point_comp),
-        pin_a=ia([p[0] for p in pins]), pin_b=ia([p[1] for p in pins]),
-        pol_a=ia([p[0] for p in pols]), pol_b=ia([p[1] for p in pols]),
-        pol_lock=np.array([p[3] for p in pols], dtype=bool),
-        ph_a=ia([p[0] for p in phases]), ph_b=ia([p[1] for p in phases]),
-        ph_profile=[p[4] for p in phases],
-        fx_comp=ia([f[0] for f in fixeds]),
-        fx_free_phase=np.array([f[1] for f in fixeds], dtype=bool),
-        drv_comp=ia([d[0] for d in drivers]),
+        point_names=cx.point_names,
+        point_comp=np.asarray(cx.point_comp, dtype=int),
         marker_names=[m.name for m in asm.markers],
-        marker_point=ia(marker_point),
+        marker_point=np.asarray(marker_point, dtype=int),
         row_labels=rows,
         params=params,
+        conn_labels=labels,
+        **model_fields,
     )
     model.fixed_comps = np.unique(model.fx_comp[~model.fx_free_phase]) if len(model.fx_comp) else np.zeros(0, int)
     model.planar = is_planar(model, params)
@@ -270,33 +244,18 @@ def stack_models(models: list[Model]) -> Model:
             raise AssemblyError(f"assembly '{m.name}' has a different topology from '{first.name}'")
     fields = {f.name: np.concatenate([getattr(m.params, f.name) for m in models]) for f in dataclasses.fields(Params)}
     params = Params(**fields)
-    out = first.with_params(params)
-    out.planar = all(m.planar for m in models)
-    return out
+    return dataclasses.replace(first, params=params, planar=all(m.planar for m in models))
 
 
 def is_planar(model: Model, p: Params) -> bool:
     """True when every body moves in the world xy plane: the (x, y, alpha) fast path is exact.
 
-    Requires: no initial tilt (gamma = beta = 0), every pin and lock axis along +-z, every
-    line direction in the xy plane, the two ends of every pin (and point and line of every
-    point_on_line) at the same world height in the drawn pose, and fixed states untilted.
-    Profile phase connections are fine.
+    Requires: no initial tilt (gamma = beta = 0), and each connection kind's own condition
+    (``kinds``): every pin and lock axis along +-z, every line direction in the xy plane, the
+    two ends of every pin (and point and line of every point_on_line) at the same world
+    height in the drawn pose, and fixed states untilted. Profile phase connections are fine.
     """
-    tol = 1e-9
-    if np.any(np.abs(np.sin(p.state0[..., 3:5])) > tol):
-        return False
-    if p.pin_axis.size and np.any(np.abs(p.pin_axis[..., :2]) > tol):
-        return False
-    if p.pol_dir.size and np.any(np.abs(p.pol_dir[..., 2]) > tol):
-        return False
-    if p.pol_axis.size and np.any(np.abs(p.pol_axis[..., :2]) > tol):
-        return False
-    if p.fx_state.size and np.any(np.abs(np.sin(p.fx_state[..., 3:5])) > tol):
+    if np.any(np.abs(np.sin(p.state0[..., 3:5])) > 1e-9):
         return False
     z = p.state0[:, model.point_comp, 2] + p.points[..., 2]  # (B, P) world heights (no tilt)
-    if len(model.pin_a) and np.any(np.abs(z[:, model.pin_a] - z[:, model.pin_b]) > 1e-7):
-        return False
-    if len(model.pol_a) and np.any(np.abs(z[:, model.pol_a] - z[:, model.pol_b]) > 1e-7):
-        return False
-    return True
+    return all(kind.planar_ok(model, p, z) for kind in KINDS.values())

@@ -7,9 +7,12 @@ intersection and an RRP dyad a circle-line intersection. The assembly branch of 
 dyad (the sign of the square root) is read off the drawn pose and kept for the whole
 cycle, so the mechanism cannot jump branch; a negative discriminant is a lock-up.
 
-Because no step depends on the previous phase, a plan evaluates all phases of all
-parameter sets at once: arrays are (B, T). Components the plan cannot reach are left
-to Newton (``solver``); every result is checked against the full residual anyway.
+The plan is built once per topology (``build_plan``) and compiled into a flat program:
+the phase steps (drivers, gears, fixed bodies) are evaluated with numpy over all
+members and phases, then one compiled loop (numba) runs the geometric steps for every
+(member, phase), takes the phase of every body placed from points, checks every
+constraint row of the planar form and writes states and markers. Components the plan
+cannot reach are left to Newton (``solver``).
 """
 
 from __future__ import annotations
@@ -19,6 +22,16 @@ import dataclasses
 import numpy as np
 
 from mechhw.design.model import Model, Params
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a core dependency; the same code runs uncompiled
+    def njit(*args, **kwargs):
+        return args[0] if args and callable(args[0]) else (lambda f: f)
+
+# opcodes of the compiled program; one row of ``Plan.ops`` per geometric step
+_FIXED, _ANGLE, _FIXPOS, _PIN_ALPHA, _TWO, _DYAD, _RRP = range(7)
+_NARGS = 10
 
 
 @dataclasses.dataclass
@@ -30,28 +43,55 @@ class Step:
 
 @dataclasses.dataclass
 class Plan:
+    """Closed-form steps of one topology and their compiled form.
+
+    ``ops (n, 10) int64``: one row per geometric step (opcode, then its indices);
+    ``angle_comps (K,)``: components whose phase the numpy phase stage gives (column k of
+    the angle array); ``placed (N,) bool``: components whose phase is taken from points.
+    """
+
     steps: list[Step]
     known: np.ndarray  # (N,) bool: pose known in closed form
     complete: bool
+    ops: np.ndarray = None
+    angle_comps: np.ndarray = None
+    placed: np.ndarray = None
+    profile: np.ndarray = None  # (nph,) bool: phase connections with a profile
+    drivers_only: bool = False  # the phase stage is the drivers' angles, in driver order
+    topo: tuple = ()  # the index arrays the compiled loop takes, contiguous int64
 
-    def describe(self) -> list[str]:
-        return [f"{s.kind}: {s.comps}" for s in self.steps]
+
+@dataclasses.dataclass
+class PlanResult:
+    """What one run of the plan gives for B members at T driver settings.
+
+    ``states (B, T, N, 3 or 6)``: (x, y, alpha) or full spatial states, mm and rad;
+    ``bad (B, T) bool``: a dyad could not close (lock-up); ``residual (B, T)``: max |C| over
+    every planar constraint row (mm or rad; NaN when not asked for); ``markers (B, T, M, 3)``
+    mm or None.
+    """
+
+    states: np.ndarray
+    bad: np.ndarray
+    residual: np.ndarray | None
+    markers: np.ndarray | None
 
 
 def build_plan(model: Model) -> Plan:
-    """Order closed-form steps for a planar model (topology only)."""
+    """Order closed-form steps for a planar model (topology only) and compile them."""
     m = model
     N = m.n_comp
     kc = m.point_comp
     pose = np.zeros(N, bool)
-    alpha = np.zeros(N, bool)
+    alpha = np.zeros(N, bool)  # phase known (as an angle or from points)
+    angle = np.zeros(N, bool)  # phase known as an angle, before any geometry
     fixed_pos = np.zeros(N, bool)
     steps: list[Step] = []
     for i, (c, free) in enumerate(zip(m.fx_comp, m.fx_free_phase)):
         if free:
             fixed_pos[c] = True
         elif not pose[c]:
-            pose[c] = alpha[c] = True
+            pose[c] = alpha[c] = angle[c] = True
             steps.append(Step("fixed", (int(c),), (i,)))
     fixed_pos_idx = {int(c): i for i, (c, free) in enumerate(zip(m.fx_comp, m.fx_free_phase)) if free}
     pins = [(int(a), int(b)) for a, b in zip(m.pin_a, m.pin_b)]
@@ -71,16 +111,17 @@ def build_plan(model: Model) -> Plan:
         progress = False
         for d, c in enumerate(m.drv_comp):
             if not alpha[c]:
-                alpha[c] = True
+                alpha[c] = angle[c] = True
                 steps.append(Step("alpha_driver", (int(c),), (d,)))
                 progress = True
+        # gears follow phases known as angles only, so the whole phase stage runs first
         for k, (a, b) in enumerate(zip(m.ph_a, m.ph_b)):
-            if alpha[b] and not alpha[a]:
-                alpha[a] = True
+            if angle[b] and not alpha[a]:
+                alpha[a] = angle[a] = True
                 steps.append(Step("alpha_phase", (int(a),), (k, False)))
                 progress = True
-            elif alpha[a] and not alpha[b] and m.ph_profile[k] is None:
-                alpha[b] = True
+            elif angle[a] and not alpha[b] and m.ph_profile[k] is None:
+                alpha[b] = angle[b] = True
                 steps.append(Step("alpha_phase", (int(b),), (k, True)))
                 progress = True
         for c in range(N):
@@ -121,7 +162,9 @@ def build_plan(model: Model) -> Plan:
             if li:
                 steps.append(Step("rrp", (i,), (li[0][0], li[0][1], int(pa), k)))
                 pose[i] = alpha[i] = progress = True
-    return Plan(steps, pose.copy(), bool(pose.all()))
+    plan = Plan(steps, pose.copy(), bool(pose.all()))
+    _compile(m, plan, angle)
+    return plan
 
 
 def _distinct_pair(links):
@@ -132,23 +175,66 @@ def _distinct_pair(links):
     return None
 
 
+def _compile(m: Model, plan: Plan, angle: np.ndarray) -> None:
+    """Flatten the geometric steps into ``plan.ops``; note which phases come from angles."""
+    col = {int(c): k for k, c in enumerate(np.flatnonzero(angle))}
+    plan.angle_comps = np.flatnonzero(angle)
+    placed = np.zeros(m.n_comp, bool)
+    rows = []
+    for n, st in enumerate(plan.steps):
+        k, a = st.kind, st.args
+        if k == "fixed":
+            rows.append((_FIXED, st.comps[0], a[0]))
+        elif k in ("alpha_driver", "alpha_phase"):
+            rows.append((_ANGLE, st.comps[0], col[st.comps[0]]))
+        elif k == "pose_fixedpos":
+            rows.append((_FIXPOS, st.comps[0], a[0]))
+        elif k == "pose_pin_alpha":
+            rows.append((_PIN_ALPHA, st.comps[0], a[0], a[1]))
+        elif k == "pose_two":
+            rows.append((_TWO, st.comps[0]) + tuple(a))
+            placed[st.comps[0]] = True
+        elif k == "dyad":
+            rows.append((_DYAD,) + tuple(st.comps) + tuple(a) + (n,))
+            placed[list(st.comps)] = True
+        elif k == "rrp":
+            rows.append((_RRP, st.comps[0]) + tuple(a) + (n,))
+            placed[st.comps[0]] = True
+    ops = np.full((len(rows), _NARGS), -1, np.int64)
+    for r, row in enumerate(rows):
+        ops[r, : len(row)] = row
+    plan.ops, plan.placed = ops, placed
+    plan.profile = np.array([f is not None for f in m.ph_profile], bool)
+    phase_steps = [st for st in plan.steps if st.kind in ("fixed", "alpha_driver", "alpha_phase")]
+    plan.drivers_only = len(phase_steps) == len(m.drv_comp) and all(
+        st.kind == "alpha_driver" and st.args[0] == n and st.comps[0] == plan.angle_comps[n]
+        for n, st in enumerate(phase_steps))
+    fx_dims = [(0, 1) if free else (0, 1, 2) for free in m.fx_free_phase]
+    fx_comp = [m.fx_comp[i] for i, d in enumerate(fx_dims) for _ in d]
+    fx_dim = [x for d in fx_dims for x in d]
+    fx_src = [6 * i + (5 if x == 2 else x) for i, d in enumerate(fx_dims) for x in d]
+    plan.topo = tuple(np.ascontiguousarray(a, np.int64) for a in (
+        ops, m.point_comp, m.pin_a, m.pin_b, m.pol_a, m.pol_b, m.ph_a, m.ph_b, m.drv_comp,
+        fx_comp, fx_dim, fx_src, m.marker_point)) + (placed, ~plan.profile)
+
+
 class PlanRunner:
     """Evaluates a plan for B parameter sets at T driver settings at once."""
 
     def __init__(self, model: Model, plan: Plan):
         self.model, self.plan = model, plan
 
-    def branch_signs(self, p: Params) -> dict[int, np.ndarray]:
-        """Per dyad step: the sign (B,) of its drawn-pose assembly branch."""
+    def branch_signs(self, p: Params) -> np.ndarray:
+        """(B, nsteps): the sign of every dyad step's drawn-pose assembly branch (0 elsewhere)."""
         m = self.model
         S0 = p.state0[..., [0, 1, 5]]
-        signs = {}
+        signs = np.zeros((p.batch, len(self.plan.steps)))
         for n, st in enumerate(self.plan.steps):
             if st.kind == "dyad":
                 ai, A, bj, Bp, ci, _ = st.args
                 PA, PB, PC = (_drawn(m, p, S0, x) for x in (A, Bp, ci))
                 cr = _cross(PB - PA, PC - PA)
-                signs[n] = np.where(cr >= 0, 1.0, -1.0)
+                signs[:, n] = np.where(cr >= 0, 1.0, -1.0)
             elif st.kind == "rrp":
                 ai, A, x, k = st.args
                 PA, PX = _drawn(m, p, S0, A), _drawn(m, p, S0, x)
@@ -157,139 +243,250 @@ class PlanRunner:
                 # C = L + u D with |C - A| = r: the drawn u relative to the midpoint -b
                 b = np.sum(D * (L - PA), -1)
                 u = np.sum(D * (PX - L), -1)
-                signs[n] = np.where(u + b >= 0, 1.0, -1.0)
+                signs[:, n] = np.where(u + b >= 0, 1.0, -1.0)
         return signs
 
-    def run(self, p: Params, theta: np.ndarray, signs: dict, S: np.ndarray | None = None,
-            spatial: bool = False, unwrap: bool = False):
-        """States (B, T, N, 3) and a lock-up mask (B, T) for driver angles theta (B, T, ndrv).
-
-        ``spatial``: return (B, T, N, 6) instead, z, gamma, beta from the drawn pose.
-        ``unwrap``: the T samples are consecutive along the motion (less than half a turn
-        apart), so phases taken from points are made continuous along T.
-        Components the plan does not reach keep the values in ``S`` (or the drawn pose).
-        Poses are complex numbers inside: position X = x + iy and rotation R = e^{i alpha},
-        so a world point is X + R z (z the local point as a complex number) and a body
-        placed from two points needs no trigonometry; phases are taken (np.angle) once
-        at the end, within half a turn of the drawn phase.
-        """
+    def angles(self, p: Params, theta: np.ndarray) -> np.ndarray:
+        """Phases (B, T, K) rad of ``plan.angle_comps`` at driver angles theta (B, T, ndrv)."""
         m = self.model
         B, T = theta.shape[:2]
-        N = m.n_comp
-        # component-major (N, B, T) so every step works on contiguous blocks
-        X = np.empty((N, B, T), complex)  # positions x + iy
-        Rt = np.empty((N, B, T), complex)  # rotations e^{i alpha}
-        A = np.empty((N, B, T))  # phases where known as angles (drivers, gears, fixed)
-        if S is None:
-            s0 = p.state0.transpose(1, 0, 2)[:, :, None, :]  # (N, B, 1, 6)
-            X[:] = s0[..., 0] + 1j * s0[..., 1]
-            A[:] = s0[..., 5]
-            Rt[:] = np.exp(1j * s0[..., 5])
-        else:
-            St = S.transpose(2, 0, 1, 3)
-            X[:] = St[..., 0] + 1j * St[..., 1]
-            A[:] = St[..., 2]
-            Rt[:] = np.exp(1j * A)
-        angle_known = np.zeros(N, bool)
-        placed = np.zeros(N, bool)  # rotation set from points: phase taken at the end
-        bad = np.zeros((B, T), bool)
-        kc = m.point_comp
-        z = (p.points[..., 0] + 1j * p.points[..., 1]).T[:, :, None]  # (P, B, 1)
-        th = theta.transpose(2, 0, 1)  # (ndrv, B, T)
-
-        def world(idx):
-            c = kc[idx]
-            return X[c] + Rt[c] * z[idx]
-
-        def set_two(c, x1, P1, x2, P2):
-            r = (P2 - P1) * np.conj(z[x2] - z[x1])
-            Rt[c] = r / np.abs(r)
-            X[c] = P1 - Rt[c] * z[x1]
-            placed[c] = True
-
-        def set_angle(c, a):
-            A[c] = a
-            Rt[c] = np.exp(1j * a)
-            angle_known[c] = True
-
-        for n, st in enumerate(self.plan.steps):
+        known: dict[int, np.ndarray] = {}
+        for st in self.plan.steps:
             k = st.kind
             if k == "fixed":
-                (i,) = st.args
-                c = st.comps[0]
-                fs = p.fx_state[:, i, None]  # (B, 1, 6)
-                X[c] = fs[..., 0] + 1j * fs[..., 1]
-                set_angle(c, np.broadcast_to(fs[..., 5], (B, T)))
+                known[st.comps[0]] = p.fx_state[:, st.args[0], 5][:, None]
             elif k == "alpha_driver":
-                set_angle(st.comps[0], th[st.args[0]])
+                known[st.comps[0]] = theta[..., st.args[0]]
             elif k == "alpha_phase":
                 j, inverse = st.args
                 a, b = int(m.ph_a[j]), int(m.ph_b[j])
                 r, off = p.ph_ratio[:, j, None], p.ph_offset[:, j, None]
                 if inverse:
-                    set_angle(b, (A[a] - off) / r)
+                    known[b] = (known[a] - off) / r
                 elif m.ph_profile[j] is not None:
-                    set_angle(a, off + np.asarray(m.ph_profile[j](A[b])[0]))
+                    known[a] = off + np.asarray(m.ph_profile[j](known[b])[0], float)
                 else:
-                    set_angle(a, off + r * A[b])
-            elif k == "pose_fixedpos":
-                (i,) = st.args
-                fs = p.fx_state[:, i, None]
-                X[st.comps[0]] = fs[..., 0] + 1j * fs[..., 1]
-            elif k == "pose_pin_alpha":
-                x, y = st.args
-                c = st.comps[0]
-                X[c] = world(y) - Rt[c] * z[x]
-            elif k == "pose_two":
-                x1, y1, x2, y2 = st.args
-                set_two(st.comps[0], x1, world(y1), x2, world(y2))
-            elif k == "dyad":
-                ai, Ap, bj, Bp, ci, cj = st.args
-                i, j = st.comps
-                PA, PB = world(Ap), world(Bp)
-                r1 = np.abs(z[ci] - z[ai])
-                r2 = np.abs(z[cj] - z[bj])
-                dv = PB - PA
-                d2 = dv.real**2 + dv.imag**2
-                d = np.sqrt(d2)
-                dd = np.where(d > 0, d, 1.0)
-                a = (r1 * r1 - r2 * r2 + d2) / (2 * dd)
-                h2 = r1 * r1 - a * a
-                bad |= (h2 < 0) | (d <= 0)
-                h = np.sqrt(np.maximum(h2, 0.0))
-                PC = PA + (dv / dd) * (a + 1j * signs[n][:, None] * h)
-                set_two(i, ai, PA, ci, PC)
-                set_two(j, bj, PB, cj, PC)
-            elif k == "rrp":
-                ai, Ap, x, kk = st.args
-                i = st.comps[0]
-                PA = world(Ap)
-                L = world(m.pol_b[kk])
-                D = Rt[kc[m.pol_b[kk]]] * (p.pol_dir[:, kk, 0] + 1j * p.pol_dir[:, kk, 1])[:, None]
-                r = np.abs(z[x] - z[ai])
-                w = L - PA
-                b = (D * np.conj(w)).real
-                disc = b * b - (w.real**2 + w.imag**2 - r * r)
-                bad |= disc < 0
-                u = -b + signs[n][:, None] * np.sqrt(np.maximum(disc, 0.0))
-                set_two(i, ai, PA, x, L + u * D)
-        if placed.any():
-            a0 = p.state0[:, placed, 5].T[:, :, None]
-            # within half a turn of the drawn phase; only a link that turns fully reaches the
-            # seam, and then consecutive samples are unwrapped
-            rel = np.angle(Rt[placed] * np.exp(-1j * a0))
-            if unwrap and T > 1 and np.abs(rel).max() > 0.9 * np.pi:
-                jumps = np.round(np.diff(rel, axis=2) / (2 * np.pi))
-                rel[..., 1:] -= 2 * np.pi * np.cumsum(jumps, axis=2)
-            A[placed] = a0 + rel
-        out = np.empty((B, T, N, 6 if spatial else 3))
-        out[..., 0] = X.real.transpose(1, 2, 0)
-        out[..., 1] = X.imag.transpose(1, 2, 0)
-        out[..., -1] = A.transpose(1, 2, 0)
-        if spatial:
-            out[..., 2:5] = p.state0[:, None, :, 2:5]
-        self.poses = (X, Rt, A)  # the same result in component-major complex form
-        return out, bad
+                    known[a] = off + r * known[b]
+        comps = self.plan.angle_comps
+        if self.plan.drivers_only:
+            return np.ascontiguousarray(theta, float)  # the drivers' own angles, in driver order
+        out = np.empty((B, T, len(comps)))
+        for k, c in enumerate(comps):
+            out[..., k] = known[int(c)]
+        return out
+
+    def run(self, p: Params, theta: np.ndarray, signs: np.ndarray, S: np.ndarray | None = None,
+            spatial: bool = False, unwrap: bool = False, residual: bool = False,
+            markers: bool = False) -> PlanResult:
+        """Poses of every member at driver angles theta (B, T, ndrv) rad.
+
+        ``signs (B, nsteps)`` from ``branch_signs``. ``spatial``: states (B, T, N, 6), z,
+        gamma, beta from the drawn pose; else (B, T, N, 3). ``unwrap``: the T samples are
+        consecutive along the motion (less than half a turn apart), so phases taken from
+        points are made continuous along T; otherwise each lies within half a turn of the
+        drawn phase. Components the plan does not reach keep the values in ``S``
+        (B, T or 1, N, 3) (or the drawn pose). ``residual``: also max |C| over the planar
+        rows at every (member, phase); ``markers``: also the marker positions (mm).
+        """
+        m = self.model
+        B, T = theta.shape[:2]
+        out = np.empty((B, T, m.n_comp, 6 if spatial else 3))
+        nmk = len(m.marker_point) if markers else 0
+        mk = np.empty((B, T, nmk, 3))
+        bad = np.empty((B, T), bool)
+        res = np.empty((B, T))
+        c = np.ascontiguousarray
+        init = _NO_STATES if S is None else c(S, float)
+        _run(*self.plan.topo, c(p.points, float), c(p.state0, float), c(p.fx_state, float),
+             self.angles(p, theta), c(p.ph_ratio, float), c(p.ph_offset, float), c(p.pol_dir, float),
+             c(theta, float), c(signs, float), init, S is None, bool(unwrap), bool(residual), nmk,
+             out, mk, bad, res)
+        if residual and self.plan.profile.any():
+            A = out[..., -1]
+            for k in np.flatnonzero(self.plan.profile):
+                f = np.asarray(m.ph_profile[k](A[..., m.ph_b[k]])[0], float)
+                res = np.maximum(res, np.abs(A[..., m.ph_a[k]] - p.ph_offset[:, k, None] - f))
+        return PlanResult(out, bad, res if residual else None, mk if markers else None)
+
+
+_NO_STATES = np.zeros((1, 1, 1, 3))
+
+
+@njit(cache=True, nogil=True)
+def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, ph_a, ph_b, drv, fx_comp, fx_dim, fx_src, mk_point,
+         placed, linear, points, state0, fx, ang, ph_ratio, ph_off, pol_dir3, theta, signs, init,
+         from_drawn, unwrap, residual, nmk, out, mk, bad, res):
+    """The compiled program: every op for every (member b, phase t), then phases, rows, markers.
+
+    Writes ``out`` (B, T, N, 3|6), ``mk`` (B, T, nmk, 3), ``bad`` (B, T) and ``res`` (B, T)
+    (max |C|, only with ``residual``). Start values: the drawn pose (``from_drawn``) or
+    ``init`` (B, T or 1, N, 3).
+    """
+    B, T, N = out.shape[0], out.shape[1], out.shape[2]
+    W = out.shape[3]
+    X = np.empty(N, np.complex128)  # positions x + iy
+    R = np.empty(N, np.complex128)  # rotations e^{i alpha}
+    A = np.empty(N)
+    X0 = np.empty(N, np.complex128)
+    R0 = np.empty(N, np.complex128)
+    A0 = np.empty(N)
+    e0 = np.empty(N, np.complex128)  # e^{-i alpha_drawn}
+    prev = np.zeros(N)  # unwrapping: previous relative phase and the turns added so far
+    turns = np.zeros(N)
+    z = np.empty(points.shape[1], np.complex128)
+    pol_dir = np.empty(pol_dir3.shape[1], np.complex128)
+    ti = init.shape[1]
+    two_pi = 2.0 * np.pi
+    for b in range(B):
+        for q in range(points.shape[1]):
+            z[q] = points[b, q, 0] + 1j * points[b, q, 1]
+        for q in range(pol_dir3.shape[1]):
+            pol_dir[q] = pol_dir3[b, q, 0] + 1j * pol_dir3[b, q, 1]
+        for c in range(N):
+            e0[c] = np.cos(state0[b, c, 5]) - 1j * np.sin(state0[b, c, 5])
+        for t in range(T):
+            if t == 0 or (ti > 1 and not from_drawn):
+                for c in range(N):
+                    if from_drawn:
+                        X0[c] = state0[b, c, 0] + 1j * state0[b, c, 1]
+                        A0[c] = state0[b, c, 5]
+                        R0[c] = np.conj(e0[c])
+                    else:
+                        s = init[b, t if ti > 1 else 0, c]
+                        X0[c] = s[0] + 1j * s[1]
+                        A0[c] = s[2]
+                        R0[c] = np.cos(s[2]) + 1j * np.sin(s[2])
+            X[:] = X0
+            R[:] = R0
+            A[:] = A0
+            lock = False
+            for n in range(ops.shape[0]):
+                k = ops[n, 0]
+                if k == _FIXED:
+                    c, i = ops[n, 1], ops[n, 2]
+                    X[c] = fx[b, i, 0] + 1j * fx[b, i, 1]
+                    A[c] = fx[b, i, 5]
+                    R[c] = np.cos(A[c]) + 1j * np.sin(A[c])
+                elif k == _ANGLE:
+                    c = ops[n, 1]
+                    A[c] = ang[b, t, ops[n, 2]]
+                    R[c] = np.cos(A[c]) + 1j * np.sin(A[c])
+                elif k == _FIXPOS:
+                    c, i = ops[n, 1], ops[n, 2]
+                    X[c] = fx[b, i, 0] + 1j * fx[b, i, 1]
+                elif k == _PIN_ALPHA:
+                    c, x, y = ops[n, 1], ops[n, 2], ops[n, 3]
+                    X[c] = X[kc[y]] + R[kc[y]] * z[y] - R[c] * z[x]
+                elif k == _TWO:
+                    c, x1, y1, x2, y2 = ops[n, 1], ops[n, 2], ops[n, 3], ops[n, 4], ops[n, 5]
+                    P1 = X[kc[y1]] + R[kc[y1]] * z[y1]
+                    P2 = X[kc[y2]] + R[kc[y2]] * z[y2]
+                    _place(X, R, c, z[x1], P1, z[x2], P2)
+                elif k == _DYAD:
+                    i, j, ai, pa, bj, pb, ci, cj = ops[n, 1], ops[n, 2], ops[n, 3], ops[n, 4], ops[n, 5], ops[n, 6], ops[n, 7], ops[n, 8]
+                    PA = X[kc[pa]] + R[kc[pa]] * z[pa]
+                    PB = X[kc[pb]] + R[kc[pb]] * z[pb]
+                    r1 = _norm(z[ci] - z[ai])
+                    r2 = _norm(z[cj] - z[bj])
+                    dv = PB - PA
+                    d2 = dv.real * dv.real + dv.imag * dv.imag
+                    d = np.sqrt(d2)
+                    dd = d if d > 0 else 1.0
+                    a = (r1 * r1 - r2 * r2 + d2) / (2 * dd)
+                    h2 = r1 * r1 - a * a
+                    if h2 < 0 or d <= 0:
+                        lock = True
+                    h = np.sqrt(h2) if h2 > 0 else 0.0
+                    PC = PA + dv * ((a + 1j * signs[b, ops[n, 9]] * h) * (1.0 / dd))
+                    _place(X, R, i, z[ai], PA, z[ci], PC)
+                    _place(X, R, j, z[bj], PB, z[cj], PC)
+                elif k == _RRP:
+                    i, ai, pa, x, kk = ops[n, 1], ops[n, 2], ops[n, 3], ops[n, 4], ops[n, 5]
+                    PA = X[kc[pa]] + R[kc[pa]] * z[pa]
+                    lb = pol_b[kk]
+                    L = X[kc[lb]] + R[kc[lb]] * z[lb]
+                    D = R[kc[lb]] * pol_dir[kk]
+                    r0 = _norm(z[x] - z[ai])
+                    w = L - PA
+                    bb = (D * np.conj(w)).real
+                    disc = bb * bb - (w.real * w.real + w.imag * w.imag - r0 * r0)
+                    if disc < 0:
+                        lock = True
+                    u = -bb + signs[b, ops[n, 6]] * np.sqrt(disc if disc > 0 else 0.0)
+                    C = L + u * D
+                    _place(X, R, i, z[ai], PA, z[x], C)
+            # phases of bodies placed from points: relative to the drawn phase, unwrapped
+            for c in range(N):
+                if placed[c]:
+                    q = R[c] * e0[c]
+                    rel = np.arctan2(q.imag, q.real)
+                    if unwrap:
+                        if t > 0:
+                            turns[c] -= two_pi * np.rint((rel - prev[c]) / two_pi)
+                        else:
+                            turns[c] = 0.0
+                        prev[c] = rel
+                        rel += turns[c]
+                    A[c] = state0[b, c, 5] + rel
+            bad[b, t] = lock
+            o = out[b, t]
+            for c in range(N):
+                o[c, 0] = X[c].real
+                o[c, 1] = X[c].imag
+                o[c, W - 1] = A[c]
+                if W == 6:
+                    o[c, 2] = state0[b, c, 2]
+                    o[c, 3] = state0[b, c, 3]
+                    o[c, 4] = state0[b, c, 4]
+            if residual:
+                worst = 0.0
+                for q in range(pin_a.shape[0]):
+                    u, v = pin_a[q], pin_b[q]
+                    e = X[kc[u]] + R[kc[u]] * z[u] - X[kc[v]] - R[kc[v]] * z[v]
+                    worst = _worse(_worse(worst, abs(e.real)), abs(e.imag))
+                for q in range(pol_a.shape[0]):
+                    u, v = pol_a[q], pol_b[q]
+                    D = R[kc[v]] * pol_dir[q]
+                    w = X[kc[u]] + R[kc[u]] * z[u] - X[kc[v]] - R[kc[v]] * z[v]
+                    worst = _worse(worst, abs((np.conj(D) * w).imag))
+                for q in range(ph_a.shape[0]):
+                    if linear[q]:
+                        worst = _worse(worst, abs(A[ph_a[q]] - ph_off[b, q] - ph_ratio[b, q] * A[ph_b[q]]))
+                for q in range(fx_comp.shape[0]):
+                    c, dm = fx_comp[q], fx_dim[q]
+                    val = X[c].real if dm == 0 else (X[c].imag if dm == 1 else A[c])
+                    worst = _worse(worst, abs(val - fx[b, fx_src[q] // 6, fx_src[q] % 6]))
+                for q in range(drv.shape[0]):
+                    worst = _worse(worst, abs(A[drv[q]] - theta[b, t, q]))
+                res[b, t] = worst
+            for q in range(nmk):
+                u = mk_point[q]
+                P = X[kc[u]] + R[kc[u]] * z[u]
+                mk[b, t, q, 0] = P.real
+                mk[b, t, q, 1] = P.imag
+                mk[b, t, q, 2] = state0[b, kc[u], 2] + points[b, u, 2]
+
+
+@njit(cache=True, inline="always")
+def _place(X, R, c, z1, P1, z2, P2):
+    """Body c placed so its local points z1, z2 (complex) lie at world P1 and on P1->P2."""
+    r = (P2 - P1) * np.conj(z2 - z1)
+    r = r * (1.0 / np.sqrt(r.real * r.real + r.imag * r.imag))
+    R[c] = r
+    X[c] = P1 - r * z1
+
+
+@njit(cache=True, inline="always")
+def _norm(q):
+    return np.sqrt(q.real * q.real + q.imag * q.imag)
+
+
+@njit(cache=True, inline="always")
+def _worse(worst, e):
+    """The larger of two residuals; a NaN residual is infinitely bad."""
+    if e != e:
+        return np.inf
+    return e if e > worst else worst
 
 
 def _rot(v, ang):

@@ -25,7 +25,7 @@ from scipy.interpolate import CubicHermiteSpline
 
 from mechhw.design.dynamics import generalized
 from mechhw.design.solver import Trajectory
-from mechhw.design.timing import PhaseProfile
+from mechhw.design.gears.noncircular import PhaseProfile
 from mechhw.errors import MechhwError
 
 TWO_PI = 2.0 * np.pi

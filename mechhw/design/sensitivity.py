@@ -19,7 +19,7 @@ import numpy as np
 from mechhw.design.assembly import Assembly
 from mechhw.design.constraints import Planar, Spatial, dense, plain_states, rechart
 from mechhw.design.model import Model, compile_assembly, stack_models
-from mechhw.design.solver import TWO_PI, Trajectory, _form, lstsq_step, marker_positions, solve
+from mechhw.design.solver import TWO_PI, Trajectory, lstsq_step, marker_positions, prepare, solve
 from mechhw.errors import AssemblyError
 
 
@@ -55,7 +55,7 @@ def state_jacobian(traj: Trajectory):
     conditioned even where plain Euler angles are in gimbal lock.
     """
     model, phases = traj.model, traj.phases
-    form, _ = _form(model)
+    form = prepare(model).form
     p = model.params.take(np.zeros(len(phases), int))
     th = p.drv_offset + p.drv_ratio * TWO_PI * phases[:, None]
     S, base = _form_states(traj)

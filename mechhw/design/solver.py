@@ -17,12 +17,14 @@ which components and DOFs are free), ``LockUp`` (cannot assemble past a phase).
 from __future__ import annotations
 
 import dataclasses
+import weakref
 
 import numpy as np
 
 from mechhw.design.assembly import Assembly
 from mechhw.design.constraints import Planar, Spatial, dense, plain_states, rechart
 from mechhw.design.model import Model, Params, compile_assembly, compile_batch
+from mechhw.design import sweep
 from mechhw.design.plan import PlanRunner, build_plan
 from mechhw.errors import LockUp, OverConstrained, UnderConstrained
 
@@ -51,7 +53,7 @@ class Trajectory:
 
 @dataclasses.dataclass
 class BatchResult:
-    """B assemblies of one topology. Failed members have ``ok`` False and zeros as data."""
+    """B assemblies of one topology. Failed members have ``ok`` False and NaN as data."""
 
     model: Model
     phases: np.ndarray  # (T,)
@@ -95,22 +97,8 @@ def simulate_batch(assemblies: list[Assembly] | Model, phases) -> BatchResult:
 
 
 def marker_positions(model: Model, states: np.ndarray, params: Params | None = None) -> np.ndarray:
-    """World positions (..., M, 3) of the markers from full states (B, ..., N, 6)."""
-    p = params or model.params
-    if not len(model.marker_point):
-        return np.zeros(states.shape[:-2] + (0, 3))
-    comp = model.point_comp[model.marker_point]
-    if model.planar:  # rotation about z only: no 3x3 matrices needed
-        S = states[..., comp, :]
-        x = p.points[:, model.marker_point]
-        x = x.reshape((x.shape[0],) + (1,) * (states.ndim - 3) + x.shape[1:])
-        c, s = np.cos(S[..., 5]), np.sin(S[..., 5])
-        return np.stack([S[..., 0] + c * x[..., 0] - s * x[..., 1], S[..., 1] + s * x[..., 0] + c * x[..., 1],
-                         S[..., 2] + x[..., 2]], -1)
-    R, _ = Spatial.rotations(states[..., comp, :])
-    x = p.points[:, model.marker_point]
-    x = x.reshape((x.shape[0],) + (1,) * (states.ndim - 3) + x.shape[1:])
-    return states[..., comp, :3] + np.einsum("...ij,...j->...i", R, np.broadcast_to(x, R.shape[:-1]))
+    """World positions (B, ..., M, 3) mm of the markers from full states (B, ..., N, 6)."""
+    return sweep.marker_points(model, states, params)
 
 
 def solve(model: Model, phases, check_rank: bool = True, closed_form: bool = True) -> BatchResult:
@@ -138,11 +126,11 @@ def solve_at(model: Model, guess: np.ndarray, phases, base: np.ndarray | None = 
     T = len(t)
     th = s.theta(t)[0]  # (T, ndrv)
     if s.complete:
-        S, bad = s.runner.run(model.params, th[None], s.signs, spatial=True)
-        bad = s.check_residual(th[None], bad)
+        r = s.runner.run(model.params, th[None], s.signs, spatial=True, residual=True)
+        bad = s.check_residual(r)
         if bad.any():
             raise LockUp(float(t[np.argmax(bad[0])]), "cannot assemble")
-        return S[0]
+        return r.states[0]
     rep = _Solver(model.with_params(_repeat(model.params, T)))
     # tight: dynamics takes second differences of these states over a small h
     rep.scale, rep.tol = np.repeat(s.scale, T), np.repeat(s.tol, T) * 1e-4
@@ -158,12 +146,42 @@ def solve_at(model: Model, guess: np.ndarray, phases, base: np.ndarray | None = 
 
 
 # ----- implementation --------------------------------------------------------------------
+@dataclasses.dataclass
+class Prepared:
+    """What the solver derives once from a compiled model and reuses on every solve.
+
+    ``form`` the constraint rows (Planar or Spatial); ``plan`` the closed-form plan (planar
+    models) or None; ``signs`` its drawn-pose branch signs per member; ``scale`` (B,) the
+    length scale of each member (mm) for tolerances; ``rank_checked``: member 0's Jacobian
+    at the drawn pose has been proved to have full column rank.
+    """
+
+    form: object
+    plan: object
+    signs: object
+    scale: np.ndarray
+    rank_checked: bool = False
+
+
+# Prepared data per compiled model, held by the solver (the Model itself stays a plain
+# value); entries go when their model does.
+_PREPARED: "weakref.WeakKeyDictionary[Model, Prepared]" = weakref.WeakKeyDictionary()
+
+
+def prepare(model: Model) -> Prepared:
+    """The solver's derived data for ``model`` (built on first use, then reused)."""
+    prep = _PREPARED.get(model)
+    if prep is None:
+        form = Planar(model) if model.planar else Spatial(model)
+        plan = build_plan(model) if model.planar else None
+        signs = PlanRunner(model, plan).branch_signs(model.params) if plan is not None else None
+        prep = _PREPARED[model] = Prepared(form, plan, signs, _scale(model.params))
+    return prep
+
+
 def _form(model: Model):
-    cache = model.__dict__.setdefault("_cache", {})
-    if "form" not in cache:
-        cache["form"] = Planar(model) if model.planar else Spatial(model)
-        cache["plan"] = build_plan(model) if model.planar else None
-    return cache["form"], cache["plan"]
+    prep = prepare(model)
+    return prep.form, prep.plan
 
 
 def _scale(p: Params) -> np.ndarray:
@@ -176,25 +194,21 @@ class _Solver:
     def __init__(self, model: Model, closed_form: bool = True):
         self.model = model
         self.p = model.params
-        self.form, self.plan = _form(model)
+        self.prepared = prep = prepare(model)
+        self.form, self.plan = prep.form, prep.plan
         if not closed_form:
             self.plan = None
         self.B = self.p.batch
-        cache = model.__dict__.setdefault("_cache", {})
-        if "scale" not in cache:
-            cache["scale"] = _scale(self.p)
-        self.scale = cache["scale"]
+        self.scale = prep.scale
         self.tol = 1e-9 * self.scale  # residual tolerance per member (mm / rad*mm)
         self.runner = PlanRunner(model, self.plan) if self.plan is not None else None
-        if self.runner is not None and "signs" not in cache:
-            cache["signs"] = self.runner.branch_signs(self.p)
-        self.signs = cache.get("signs") if self.runner else None
+        self.signs = prep.signs if self.runner else None
         d = self.form.dof
         known = self.plan.known if self.plan is not None else np.zeros(model.n_comp, bool)
         self.free_cols = np.flatnonzero(np.repeat(~known, d))
         self.complete = self.plan is not None and self.plan.complete
         # spatial models: per-member, per-component charts against gimbal lock (rechart)
-        self.movable = model.chartable()
+        self.movable = None if model.planar else model.chartable()
         self.base = None if model.planar else np.broadcast_to(np.eye(3), (self.B, model.n_comp, 3, 3)).copy()
 
     # driver angles (B, T, ndrv) at phases t
@@ -225,12 +239,12 @@ class _Solver:
             # path from it to phase 0, and the cycle
             th_all = np.concatenate([th_drawn[:, None], th_path, th_cycle], axis=1)
             ordered = T == 1 or (np.all(np.diff(t) > 0) and np.max(np.diff(t)) <= 0.125)
-            S_all, bad = self.runner.run(p, th_all, self.signs, spatial=True, unwrap=ordered)
-            bad = self.check_residual(th_all, bad)
+            r = self.runner.run(p, th_all, self.signs, spatial=True, unwrap=ordered, residual=True, markers=True)
+            S_all, bad = r.states, self.check_residual(r)
             S_drawn, ok0 = S_all[:, 0][..., [0, 1, 5]], ~bad[:, 0]
             self.start_checks(failures, S_drawn, ok0, th_drawn, check_rank)
             S_cycle, charts = None, None
-            S6 = S_all[:, 1 + npath:]
+            S6, markers = S_all[:, 1 + npath:], r.markers[:, 1 + npath:]
             for b in np.flatnonzero(bad.any(1) & ok0):
                 k = int(np.argmax(bad[b]))
                 failures[b] = self.lockup_error(b, t, k - 1 - npath, S_all[b, k][..., [0, 1, 5]], th_all[b, k])
@@ -261,8 +275,11 @@ class _Solver:
         okm = np.array([f is None for f in failures])
         if not self.complete:
             S6 = self.to_spatial(S_cycle, p) if charts is None else plain_states(S_cycle, charts)
-        S6[~okm] = 0.0
-        markers = marker_positions(m, S6)
+            markers = marker_positions(m, S6)
+        S6[~okm] = np.nan
+        if S_cycle is not None:
+            S_cycle[~okm] = np.nan
+        markers[~okm] = np.nan
         return BatchResult(m, t, S6, markers, okm, failures, S_cycle, charts)
 
     # ----- pieces --------------------------------------------------------------------------
@@ -270,10 +287,9 @@ class _Solver:
         """Diagnose members that cannot be assembled; rank test (once per model) on member 0."""
         for b in np.flatnonzero(~ok0):
             failures[b] = self.diagnose_start(b, S_drawn[b], th_drawn[b])
-        cache = self.model.__dict__.setdefault("_cache", {})
-        if check_rank and ok0[0] and not cache.get("rank_ok"):
+        if check_rank and ok0[0] and not self.prepared.rank_checked:
             self.check_rank(S_drawn[:1], th_drawn[:1])
-            cache["rank_ok"] = True
+            self.prepared.rank_checked = True
 
     def eval(self, p: Params, S, th, jac=True, idx=None):
         if self.base is None:
@@ -290,8 +306,8 @@ class _Solver:
     def assemble(self, S0, th):
         """Project states S0 (B, N, d) onto the constraints at driver angles th (B, ndrv)."""
         if self.complete:
-            S, bad = self.runner.run(self.p, th[:, None], self.signs)
-            S = S[:, 0]
+            r = self.runner.run(self.p, th[:, None], self.signs)
+            S, bad = r.states[:, 0], r.bad
             C, _ = self.eval(self.p, S, th, jac=False)
             return S, (~bad[:, 0]) & (np.abs(C).max(1) <= self.tol)
         S0 = self.rechart(np.arange(self.B), S0)
@@ -303,8 +319,7 @@ class _Solver:
         if self.plan is None or not self.plan.known.any():
             return S
         p = self.p.take(idx)
-        Sk, _ = self.runner.run(p, th[:, None], {n: s[idx] for n, s in self.signs.items()}, S[:, None].copy())
-        return Sk[:, 0]
+        return self.runner.run(p, th[:, None], self.signs[idx], S[:, None]).states[:, 0]
 
     def newton(self, idx, S, th, maxit=12):
         """Gauss-Newton on the free columns for members idx. Returns S, max|C|, converged."""
@@ -324,16 +339,11 @@ class _Solver:
             act = np.flatnonzero(~conv & ~bad)
             if not len(act):
                 break
-            dx = self.gn_step(dense(self.form, vals[act])[:, :, fc], C[act])
+            dx = lstsq_step(dense(self.form, vals[act])[:, :, fc], C[act])
             if dx is None:
                 break
             Sf[np.ix_(act, fc)] += dx
         return S, err, conv
-
-    @staticmethod
-    def gn_step(J, C):
-        """Least-squares step min |J dx + C|, batched (b, m, n) -> (b, n); None if singular."""
-        return lstsq_step(J, C)
 
     def tangent(self, idx, S, th0, th1):
         """Predictor increment (b, n) for the step th0 -> th1 where no secant is known yet.
@@ -345,7 +355,7 @@ class _Solver:
         p = self.p.take(idx)
         S1 = self.fill_known(idx, S.copy(), th1)
         C, vals = self.eval(p, S1, th1, idx=idx)
-        ds = self.gn_step(dense(self.form, vals)[:, :, self.free_cols], C)
+        ds = lstsq_step(dense(self.form, vals)[:, :, self.free_cols], C)
         out = (S1 - S).reshape(len(idx), -1)
         if ds is not None:
             out[:, self.free_cols] += ds
@@ -404,10 +414,9 @@ class _Solver:
         return np.maximum(np.abs(pos).reshape(b, -1).max(1, initial=0),
                           self.scale[idx] * np.abs(ang).reshape(b, -1).max(1, initial=0))
 
-    def check_residual(self, th, bad):
-        """Full residual at every (member, phase) of the plan's last result (its poses)."""
-        viol = self.form.residual_norm(self.p, None, th, self.runner.poses) > self.tol[:, None]
-        return bad | viol
+    def check_residual(self, r):
+        """(B, T) bool: a plan result that locked up or leaves a constraint row unmet."""
+        return r.bad | ~(r.residual <= self.tol[:, None])
 
     def lockup_error(self, b, t, k, S, th):
         phase = float(t[max(k, 0)])
@@ -423,8 +432,7 @@ class _Solver:
         return LockUp(phase, detail)
 
     def _plan_bad(self, b, th):
-        _, bad = self.runner.run(self.p.take([b]), th[None, None], {n: s[[b]] for n, s in self.signs.items()})
-        return bool(bad.any())
+        return bool(self.runner.run(self.p.take([b]), th[None, None], self.signs[[b]]).bad.any())
 
     def worst_rows(self, r) -> list[str]:
         labels = self.form.row_conn

@@ -37,14 +37,22 @@ from typing import Callable
 
 import numpy as np
 from scipy.optimize import minimize
-from scipy.spatial.transform import Rotation
 
-from mechhw import plots
 from mechhw.design import mechanisms as mech
-from mechhw.design.assembly import Assembly, Component, Driver, Phase
-from mechhw.design.model import compile_assembly, euler_matrix
+from mechhw.design.assembly import Assembly
+from mechhw.design.fit import (  # noqa: F401  (trace and curve_distance are part of this module's API)
+    N_CORR,
+    N_DENSE,
+    arc_correspondence,
+    best_shift,
+    closest_correspondence,
+    curve_distance,
+    trace,
+)
+from mechhw.design.model import compile_assembly
+from mechhw.design.placement import Similarity, place_assembly, rotation_derivatives
 from mechhw.design.sensitivity import marker_state_jacobian, phase_tangent, sensitivities
-from mechhw.design.solver import cycle_phases, solve
+from mechhw.design.solver import solve
 from mechhw.errors import AssemblyError, MechhwError
 
 __all__ = [
@@ -55,14 +63,10 @@ __all__ = [
     "objective",
     "optimize",
     "place_assembly",
-    "result_json",
     "synthesize",
-    "synthesize_file",
     "trace",
 ]
 
-N_DENSE = 720  # phases of the traced curve for the reported errors
-N_CORR = 240  # phases of the traced curve for the correspondence steps
 _INFEASIBLE = 1e12  # objective (normalized) returned for parameters that do not assemble
 
 
@@ -70,193 +74,6 @@ class Infeasible(MechhwError):
     """Parameters whose mechanism does not assemble or move over a whole cycle."""
 
     exit_code = 3
-
-
-# ----- placement ----------------------------------------------------------------------------------
-@dataclasses.dataclass
-class Similarity:
-    """x -> scale R x + t. R (d, d) proper rotation, t (d,) mm; d = 2 or 3."""
-
-    scale: float
-    R: np.ndarray
-    t: np.ndarray
-
-    @property
-    def dim(self) -> int:
-        return len(self.t)
-
-    def apply(self, x: np.ndarray) -> np.ndarray:
-        return self.scale * np.asarray(x)[..., : self.dim] @ self.R.T + self.t
-
-    def as_3d(self) -> tuple[float, np.ndarray, np.ndarray]:
-        """(scale, R (3, 3), t (3,)): a 2-D placement is a rotation about z in the z = 0 plane."""
-        if self.dim == 3:
-            return self.scale, self.R, self.t
-        R = np.eye(3)
-        R[:2, :2] = self.R
-        return self.scale, R, np.append(self.t, 0.0)
-
-    @staticmethod
-    def identity(dim: int) -> "Similarity":
-        return Similarity(1.0, np.eye(dim), np.zeros(dim))
-
-    def to_vector(self) -> np.ndarray:
-        if self.dim == 2:
-            return np.array([np.log(self.scale), np.arctan2(self.R[1, 0], self.R[0, 0]), *self.t])
-        return np.concatenate([[np.log(self.scale)], Rotation.from_matrix(self.R).as_rotvec(), self.t])
-
-    @staticmethod
-    def from_vector(v: np.ndarray, dim: int) -> "Similarity":
-        v = np.asarray(v, float)
-        if dim == 2:
-            c, s = np.cos(v[1]), np.sin(v[1])
-            return Similarity(float(np.exp(v[0])), np.array([[c, -s], [s, c]]), v[2:4].copy())
-        return Similarity(float(np.exp(v[0])), Rotation.from_rotvec(v[1:4]).as_matrix(), v[4:7].copy())
-
-
-def _rotation_derivatives(v: np.ndarray, dim: int) -> np.ndarray:
-    """dR/d(angle parameters): (1, 2, 2) for 2-D, (3, 3, 3) for 3-D (central differences of
-    the rotation matrix only: exact to ~1e-10, no solve involved)."""
-    if dim == 2:
-        c, s = np.cos(v[1]), np.sin(v[1])
-        return np.array([[[-s, -c], [c, -s]]])
-    h = 1e-6
-    out = np.empty((3, 3, 3))
-    for k in range(3):
-        e = np.zeros(3)
-        e[k] = h
-        out[k] = (Rotation.from_rotvec(v[1:4] + e).as_matrix() - Rotation.from_rotvec(v[1:4] - e).as_matrix()) / (2 * h)
-    return out
-
-
-def place_assembly(asm: Assembly, sim: Similarity, phase_shift: float = 0.0) -> Assembly:
-    """A copy of ``asm`` moved by the similarity ``sim`` (and driven ``phase_shift`` rev ahead).
-
-    Every component's pose becomes ``R_sim R_c`` at ``scale R_sim position + t``; local
-    points, centres of mass scale by ``scale`` (masses by scale, inertias by scale^3: bars).
-    Local axes and line directions are unchanged (they turn with their components). Driver
-    and Phase offsets absorb the change of each component's phase angle, so the placed
-    assembly's marker at phase t is ``sim.apply(x(t + phase_shift))`` of the original.
-    """
-    s, R, t = sim.as_3d()
-    comps, dalpha = [], {}
-    for c in asm.components:
-        Rc = euler_matrix(*c.euler)
-        g, b, a = _euler_from_matrix(R @ Rc)
-        # the phase alpha' of the placed component differs from alpha by a constant, since
-        # R R0 Rz(alpha) = Rx(g) Ry(b) Rz(a0' + alpha - a0) for the same g, b
-        dalpha[c.name] = a - c.euler[2]
-        comps.append(Component(
-            c.name, points={k: s * v for k, v in c.points.items()}, position=s * (R @ c.position) + t,
-            euler=np.array([g, b, a]), mass=c.mass * s, com=None if c.com is None else s * c.com,
-            inertia=None if c.inertia is None else c.inertia * s**3, fixed=c.fixed))
-    conns = []
-    for conn in asm.connections:
-        conn = dataclasses.replace(conn)
-        if isinstance(conn, Driver):
-            conn.offset = conn.offset + dalpha[conn.component] + conn.ratio * 2.0 * np.pi * phase_shift
-        elif isinstance(conn, Phase):
-            conn.offset = conn.offset + dalpha[conn.a] - conn.ratio * dalpha[conn.b]
-        conns.append(conn)
-    return Assembly(asm.name, comps, conns, [dataclasses.replace(m) for m in asm.markers], gravity=asm.gravity.copy())
-
-
-def _euler_from_matrix(M: np.ndarray) -> tuple[float, float, float]:
-    """(gamma, beta, alpha) with M = Rx(gamma) Ry(beta) Rz(alpha) (model.euler_matrix)."""
-    beta = float(np.arcsin(np.clip(M[0, 2], -1.0, 1.0)))
-    if abs(M[0, 2]) < 1.0 - 1e-12:
-        gamma = float(np.arctan2(-M[1, 2], M[2, 2]))
-        alpha = float(np.arctan2(-M[0, 1], M[0, 0]))
-    else:  # gimbal lock: put everything into alpha
-        gamma = 0.0
-        alpha = float(np.arctan2(M[1, 0], M[1, 1]))
-    return gamma, beta, alpha
-
-
-# ----- tracing and distances -------------------------------------------------------------------------
-def trace(build: Callable[[np.ndarray], Assembly], p, marker: str = "P", phases=None, steps: int = N_DENSE):
-    """The marker path (T, 3) mm of ``build(p)`` at ``phases`` (default k/steps); AssemblyError
-    if it does not move over them."""
-    model = compile_assembly(build(np.asarray(p, float)))
-    t = cycle_phases(steps) if phases is None else np.asarray(phases, float)
-    order = np.argsort(t, kind="stable")
-    res = solve(model, t[order], check_rank=False)
-    tr = res.member(0)
-    out = np.empty((len(t), 3))
-    out[order] = tr.markers[:, model.marker_names.index(marker)]
-    return out
-
-
-def _segment_projection(curve: np.ndarray, pts: np.ndarray):
-    """Closest points of pts (m, d) on the closed polyline curve (n, d): (distance (m,), segment
-    index (m,), fraction (m,)), all pairs at once."""
-    a = curve
-    e = np.roll(curve, -1, axis=0) - a  # (n, d)
-    ee = np.maximum((e * e).sum(1), 1e-300)
-    w = pts[:, None, :] - a[None]  # (m, n, d)
-    u = np.clip((w * e[None]).sum(-1) / ee[None], 0.0, 1.0)
-    d2 = ((w - u[..., None] * e[None]) ** 2).sum(-1)
-    k = np.argmin(d2, axis=1)
-    rows = np.arange(len(pts))
-    return np.sqrt(d2[rows, k]), k, u[rows, k]
-
-
-def curve_distance(target, curve) -> np.ndarray:
-    """Distance (m,) mm from each target point (m, d) to the closed polyline curve (n, d)."""
-    return _segment_projection(np.asarray(curve, float), np.asarray(target, float))[0]
-
-
-def _interp_closed(curve: np.ndarray, phases: np.ndarray) -> np.ndarray:
-    """Points of the closed curve sampled at k/n, at arbitrary phases (...,) (linear)."""
-    n = len(curve)
-    x = np.mod(phases, 1.0) * n
-    k = np.floor(x).astype(int) % n
-    f = (x - np.floor(x))[..., None]
-    return (1 - f) * curve[k] + f * curve[(k + 1) % n]
-
-
-def _arc_fraction(c: np.ndarray) -> np.ndarray:
-    seg = np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
-    return cum / max(seg.sum(), 1e-300)
-
-
-def arc_correspondence(curve: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Phases (m,) pairing target points with the densely traced curve (n, d) at phases k/n:
-    equal arc-length fractions, the best of all n start offsets and both directions."""
-    n = len(curve)
-    s_curve = _arc_fraction(curve)  # increasing in phase
-    tau = _arc_fraction(target)
-    s_ext = np.concatenate([s_curve, [1.0]])
-    ph_ext = np.arange(n + 1) / n
-    best, best_cost = None, np.inf
-    for direction in (1.0, -1.0):
-        arc = np.mod(direction * tau[None, :] + s_curve[:, None], 1.0)  # (n offsets, m)
-        ph = np.interp(arc, s_ext, ph_ext)
-        cost = ((_interp_closed(curve, ph) - target[None]) ** 2).sum((1, 2))
-        j = int(np.argmin(cost))
-        if cost[j] < best_cost:
-            best, best_cost = ph[j], cost[j]
-    return best
-
-
-def closest_correspondence(curve: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Phases (m,) of each target point's closest point on the traced curve (n, d) at k/n."""
-    _, k, u = _segment_projection(curve, target)
-    return np.mod((k + u) / len(curve), 1.0)
-
-
-def best_shift(curve: np.ndarray, target: np.ndarray, phases: np.ndarray) -> float:
-    """Phase shift (rev) minimizing sum |curve(phases + shift) - target|^2 over a grid of k/n,
-    refined parabolically."""
-    n = len(curve)
-    sh = np.arange(n) / n
-    cost = ((_interp_closed(curve, phases[None, :] + sh[:, None]) - target[None]) ** 2).sum((1, 2))
-    j = int(np.argmin(cost))
-    c0, c1, c2 = cost[j - 1], cost[j], cost[(j + 1) % n]
-    den = c0 - 2 * c1 + c2
-    frac = 0.5 * (c0 - c2) / den if den > 0 else 0.0
-    return float(np.mod(sh[j] + np.clip(frac, -0.5, 0.5) / n, 1.0))
 
 
 # ----- the objective ----------------------------------------------------------------------------------
@@ -344,7 +161,7 @@ class _Problem:
         blocks = [np.einsum("ed,mdp->mep", sR, J)]
         if self.transform:
             xc = x - self.c0
-            dR = _rotation_derivatives(theta[self.P:self.P + self.n_place], self.dim)
+            dR = rotation_derivatives(theta[self.P:self.P + self.n_place], self.dim)
             blocks += [(xc @ sR.T)[..., None], np.einsum("kij,mj->mik", sim.scale * dR, xc),
                        np.broadcast_to(np.eye(d), (m, d, d))]
         if self.extra != "none":
@@ -621,8 +438,7 @@ class SynthesisResult:
         c = self.candidates[k]
         mt = mech.get(c.type)
         if c.result is None:
-            sim = Similarity(c.match.scale, c.match.rotation, c.match.translation)
-            return place_assembly(mt.build(c.match.params), sim)
+            return place_assembly(mt.build(c.match.params), c.match.similarity)
         return place_assembly(mt.build(c.result.params), c.result.similarity, c.result.phase_shift)
 
 
@@ -637,19 +453,22 @@ def type_problem(type_name: str):
 def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bool = False, phases=None,
                anchor=None, refine: int | None = None, time_limit: float = 8.0, quick_iter: int = 20,
                maxiter: int = 150, outer: int = 3, method: str = "trf") -> SynthesisResult:
-    """Query the motion database for a target curve (m, 2) mm and optimize the best matches.
+    """Query the motion database ``db`` for a target curve (m, 2) mm and optimize the best matches.
 
     The k best distinct-type matches (``database.query``, ``per_type=1``); the first
-    ``refine`` (default all) get a short optimization (``quick_iter`` L-BFGS-B iterations)
-    and the best of them is optimized further, everything within ``time_limit`` seconds.
+    ``refine`` (default all) get a short optimization (``quick_iter`` iterations of
+    ``method``; for ``"trf"`` an iteration is one residual evaluation) and the best of them
+    is optimized further (``maxiter``, ``outer``), everything within ``time_limit`` seconds.
     Candidates are returned sorted by their final rms distance to the target. ``method``
     as in :func:`optimize`; the default here is ``"trf"`` (Gauss-Newton on the residuals of
     Eq. 2 with the IFT Jacobians: 10-20x fewer solves than L-BFGS-B in the benchmarks).
     """
     from mechhw.design import database
 
+    if db is None:
+        raise ValueError("synthesize needs a MotionDatabase: mechhw.synthesize() or "
+                         "mechhw.files.database.default_database() gives the default one")
     target = np.asarray(target, float)
-    db = db if db is not None else database.default_database()
     t0 = time.perf_counter()
     matches = database.query(db, target, k=k, anchor=anchor, gearbox=gearbox, types=types, per_type=1)
     tq = time.perf_counter() - t0
@@ -672,8 +491,7 @@ def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bo
 
     quick = 0.5 * time_limit / max(1, len(todo))
     for c in todo:
-        sim = Similarity(c.match.scale, c.match.rotation, c.match.translation)
-        c.result = run(c, c.match.params, sim, quick_iter, 1, quick)
+        c.result = run(c, c.match.params, c.match.similarity, quick_iter, 1, quick)
     done = [c for c in todo if c.result is not None]
     if done:
         c = min(done, key=lambda c: c.result.rms)
@@ -690,123 +508,3 @@ def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bo
     to = time.perf_counter() - t1
     cands.sort(key=lambda c: c.rms)
     return SynthesisResult(target, cands, tq, to)
-
-
-# ----- files: `mechhw synthesize` ------------------------------------------------------------------
-def result_json(res: SynthesisResult, target, db, total_seconds: float) -> dict:
-    """The result.json content: best type, parameters, errors (mm), timings (s), alternatives."""
-    span = float(np.max(np.ptp(np.asarray(target.points), axis=0)))
-
-    def entry(c: Candidate) -> dict:
-        mt = mech.get(c.type)
-        r = c.result
-        p = r.params if r else c.match.params
-        sim = r.similarity if r else Similarity(c.match.scale, c.match.rotation, c.match.translation)
-        e = {"type": c.type, "parameters": mt.as_dict(p), "metric_distance": float(c.match.distance),
-             "database_index": int(c.match.index),
-             "placement": {"scale": float(sim.scale), "angle_deg": float(np.degrees(np.arctan2(sim.R[1, 0], sim.R[0, 0]))),
-                           "translation_mm": [float(v) for v in sim.t]},
-             "seed_rms_mm": c.seed_rms, "seed_max_mm": c.seed_max,
-             "rms_mm": float(c.rms), "max_mm": float(c.max_error),
-             "rms_per_span": float(c.rms / span), "max_per_span": float(c.max_error / span),
-             "optimized": r is not None}
-        if r is not None:
-            e.update(phase_shift_rev=float(r.phase_shift), iterations=r.iterations, evaluations=r.evaluations,
-                     optimize_seconds=float(r.seconds), objective_mm2=float(r.F), objective_start_mm2=float(r.F0))
-        if c.error:
-            e["error"] = c.error
-        return e
-
-    return {
-        "format": 1,
-        "kind": "mechhw synthesis result",
-        "units": {"length": "mm", "angle": "rad unless *_deg", "phase": "rev"},
-        "target": {"file": str(target.source), "points": int(len(target.points)), "timing": bool(target.timing),
-                   "span_mm": span},
-        "errors_are": "distance from each target point to the closed traced curve (720 phases): rms and max",
-        "best": entry(res.best),
-        "timings_s": {"query": res.query_seconds, "optimization": res.optimize_seconds, "total": total_seconds},
-        "alternatives": [entry(c) for c in res.candidates],
-        "database": {"curves": len(db), "types": list(db.types), "radius": float(db.radius)},
-    }
-
-
-def match_png(res: SynthesisResult, target, assembly: Assembly | None = None) -> bytes:
-    """Target points over the traced curves of the candidates (best bold) and, if given, the
-    best placed assembly drawn at phase 0 (its xy projection), as PNG bytes."""
-    fig = plots.figure(figsize=(6.4, 5.2), dpi=110)
-    ax = fig.add_subplot(1, 1, 1)
-    if assembly is not None:
-        from mechhw.design.outputs import draw_assembly
-        from mechhw.design.solver import simulate
-
-        try:
-            tr = simulate(assembly, np.zeros(1))
-            draw_assembly(ax, tr, 0)
-            for c in assembly.components:  # gears: their pitch circles
-                if "pitch" in c.points and "O" in c.points:
-                    o = tr.state(c.name)[0, :2]
-                    r = float(np.linalg.norm(c.points["pitch"] - c.points["O"]))
-                    a = np.linspace(0, 2 * np.pi, 73)
-                    ax.plot(o[0] + r * np.cos(a), o[1] + r * np.sin(a), color="0.45", lw=1.0)
-        except AssemblyError:
-            pass
-    for k, c in reversed(list(enumerate(res.candidates))):
-        curve = c.result.curve if c.result is not None else c.match.curve
-        cc = np.vstack([curve, curve[:1]])
-        best = k == 0
-        ax.plot(cc[:, 0], cc[:, 1], lw=2.2 if best else 1.0, alpha=1.0 if best else 0.6, zorder=3 if best else 2,
-                label=f"{'best: ' if best else ''}{c.type} (rms {c.rms:.2f} mm)")
-    t = np.asarray(target.points)
-    ax.plot(*np.vstack([t, t[:1]]).T, ":", color="crimson", lw=0.8, zorder=4)
-    ax.plot(t[:, 0], t[:, 1], "o", color="crimson", ms=4, zorder=5, label="target")
-    ax.set_aspect("equal")
-    ax.grid(alpha=0.3)
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_title("synthesized mechanisms: traced curves vs target")
-    ax.legend(fontsize=7, loc="best")
-    return plots.png(fig)
-
-
-def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=None, refine: int | None = None,
-                    time_limit: float = 8.0, method: str = "trf"):
-    """`mechhw synthesize`: read CURVE, query + optimize, write assembly.toml, result.json,
-    match.png into ``out`` (all or nothing). Returns (SynthesisResult, result dict, files)."""
-    import json
-    from pathlib import Path
-
-    from mechhw.design import database, targets
-    from mechhw.design.outputs import write_all
-    from mechhw.design.toml_out import dump_assembly
-    from mechhw.errors import InputError
-
-    t0 = time.perf_counter()
-    tgt = targets.load_target(path)
-    if top < 1:
-        raise InputError("<command line>", "--top", f"must be >= 1, got {top}")
-    if not time_limit > 0:
-        raise InputError("<command line>", "--time-limit", f"must be > 0 s, got {time_limit}")
-    if gearbox is not None and not all(np.isfinite(g) and g > 0 for g in gearbox):
-        raise InputError("<command line>", "--gearbox", "W,H must be two positive numbers (mm)")
-    db = database.load(db_path) if db_path else database.default_database()
-    if types:
-        try:
-            db.select([mech.ALIASES.get(t, t) for t in types])
-        except KeyError as e:
-            raise InputError("<command line>", "--types", str(e.args[0])) from None
-    res = synthesize(tgt.points, db, types=types, k=top, gearbox=gearbox, timing=tgt.timing, phases=tgt.phases,
-                     refine=refine, time_limit=time_limit, method=method)
-    if not res.candidates:
-        raise InputError(path, "", "no database mechanism fits" + (f" the gear box {gearbox[0]:g} x {gearbox[1]:g} mm"
-                                                                   if gearbox else ""))
-    asm = res.assembly(0)
-    asm.name = f"synthesized_{res.best.type}"
-    total = time.perf_counter() - t0
-    info = result_json(res, tgt, db, total)
-    out = Path(out)
-    files = {out / "assembly.toml": dump_assembly(asm).encode(),
-             out / "result.json": (json.dumps(info, indent=1) + "\n").encode(),
-             out / "match.png": match_png(res, tgt, asm)}
-    write_all(files)
-    return res, info, list(files)

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from mechhw.design import mechanisms
-from mechhw.design.assembly import Assembly, Component, Driver, Fixed, Marker, Phase, Pin, PointOnLine, PointRef
+from mechhw.design.assembly import Assembly, Component, Driver, Fixed, Marker, Phase, PointRef
+from mechhw.design.kinds import DRIVER, kind_of
 
 
 def walker(n_legs: int = 12, idlers: int = 4, spacing: float = 160.0, jitter: float = 0.02, seed: int = 0) -> Assembly:
@@ -46,12 +47,10 @@ def walker(n_legs: int = 12, idlers: int = 4, spacing: float = 160.0, jitter: fl
             return PointRef(names[r.component], r.point)
 
         for c in leg.connections:
-            if isinstance(c, Pin):
-                conns.append(Pin(ref(c.a), ref(c.b), c.axis))
-            elif isinstance(c, PointOnLine):
-                conns.append(PointOnLine(ref(c.a), ref(c.b), c.direction, c.lock_rotation, c.axis))
-            elif isinstance(c, Driver):
+            if kind_of(c) is DRIVER:  # each leg's crank turns with its idler
                 conns.append(Phase(names[c.component], f"idler{k // per_idler}", ratio=1.0))
+            else:
+                conns.append(kind_of(c).rename(c, ref, lambda n: n if n == "ground" else names[n]))
         markers += [Marker(f"F{k}", ref(m.point)) for m in leg.markers]
     centre = (n_legs - 1) * spacing / 2
     comps.insert(0, Component("ground", ground_pts, fixed=True))

@@ -29,8 +29,9 @@ from mechhw.errors import DeviceError
 class DeviceConfig:
     """A device file (``configs/devices/*.toml``) after validation.
 
-    ``port`` is a serial device path, or ``"sim"`` to start the bundled simulator of
-    this kind in-process on a pty (the code above the port is then identical).
+    ``port`` is a serial device path, a pyserial URL (``socket://host:port``), or
+    ``"sim"`` to start the bundled simulator of this kind in-process on a pty (the code
+    above the port is then identical; see ``transport``).
     """
 
     name: str
@@ -235,10 +236,6 @@ class CrankDriver(abc.ABC):
 
     def telemetry(self) -> Telemetry:
         return self._call(self._poll)
-
-    @property
-    def telemetry_rate_hz(self) -> float:
-        return self.config.telemetry_hz
 
     def run_schedule(self, schedule, log_path=None, on_sample: Callable[[float, Telemetry], None] | None = None):
         """Stream a schedule (``.time_s``, ``.phase`` in crank revs) to the motor.

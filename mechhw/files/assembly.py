@@ -1,56 +1,30 @@
-"""Load and validate user files (TOML) into the library's dataclasses.
+"""The assembly file (TOML, format 1): read and validate, and write.
 
 Every problem raises ``InputError(file, field, message)`` naming the field, e.g.
 ``fourbar.toml: connections[2].b: component 'coupler' has no point 'Q'``; nothing is
-half-loaded. Documented in ``docs/assembly-format.md``.
+half-loaded. Files are in the stated units and degrees; the Assembly is in mm and
+radians. Each connection kind reads and writes its own table (``mechhw.design.kinds``).
+Documented in ``docs/assembly-format.md``.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
-from pathlib import Path
 
 import numpy as np
 
-from mechhw.design.assembly import (
-    Assembly,
-    Component,
-    Driver,
-    Fixed,
-    Marker,
-    Phase,
-    Pin,
-    PointOnLine,
-    PointRef,
-)
+from mechhw.design.assembly import Assembly, Component, Marker, PointRef
+from mechhw.design.kinds import DRIVER, KINDS, kind_of
 from mechhw.errors import InputError
+from mechhw.files.atomic import write_text
+from mechhw.files.toml import dumps_toml, read_toml
+
+FORMAT = 1
 
 UNITS_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
-CONNECTION_KEYS = {
-    "pin": {"type", "a", "b", "axis"},
-    "point_on_line": {"type", "a", "b", "direction", "lock_rotation", "axis"},
-    "phase": {"type", "a", "b", "ratio", "offset"},
-    "fixed": {"type", "component", "free_phase"},
-    "driver": {"type", "component", "ratio", "offset"},
-}
+CONNECTION_KEYS = {name: set(kind.keys) for name, kind in KINDS.items()}
 COMPONENT_KEYS = {"name", "fixed", "points", "position", "angle", "euler", "mass", "com", "inertia"}
 TOP_KEYS = {"format", "name", "units", "components", "connections", "markers", "gravity"}
-
-
-def read_toml(path) -> dict:
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise InputError(path, "", "no such file") from None
-    except IsADirectoryError:
-        raise InputError(path, "", "is a directory, not a file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(path, "", f"TOML syntax error: {e}") from None
-    except UnicodeDecodeError:
-        raise InputError(path, "", "not a UTF-8 text file") from None
 
 
 class _Reader:
@@ -117,6 +91,19 @@ class _Reader:
             self.fail(where, "must be finite numbers")
         if nonzero and np.linalg.norm(a) < 1e-12:
             self.fail(where, "zero-length vector")
+        return a
+
+
+    def numbers(self, d: dict, key: str, where: str) -> np.ndarray:
+        """A required non-empty list of finite numbers (any length) -> (n,)."""
+        if key not in d:
+            self.fail(where, "missing (required)")
+        v = d[key]
+        if not isinstance(v, list) or not v or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
+            self.fail(where, f"must be a non-empty list of numbers, got {_short(v)}")
+        a = np.asarray(v, float)
+        if not np.all(np.isfinite(a)):
+            self.fail(where, "must be finite numbers")
         return a
 
 
@@ -225,36 +212,14 @@ def assembly_from_dict(data: dict, file: str = "<assembly>") -> Assembly:
         kind = r.string(c, "type", f"{w}.type")
         if kind not in CONNECTION_KEYS:
             r.fail(f"{w}.type", f"unknown connection type '{kind}' (use one of: {', '.join(CONNECTION_KEYS)})")
-        r.keys(c, CONNECTION_KEYS[kind], w)
-        if kind == "pin":
-            conn = Pin(point_ref(c, "a", f"{w}.a"), point_ref(c, "b", f"{w}.b"),
-                       axis=r.vector(c, "axis", f"{w}.axis", default=[0, 0, 1], nonzero=True))
-        elif kind == "point_on_line":
-            conn = PointOnLine(point_ref(c, "a", f"{w}.a"), point_ref(c, "b", f"{w}.b"),
-                               direction=r.vector(c, "direction", f"{w}.direction", nonzero=True),
-                               lock_rotation=r.boolean(c, "lock_rotation", f"{w}.lock_rotation", False),
-                               axis=r.vector(c, "axis", f"{w}.axis", default=[0, 0, 1], nonzero=True))
-        elif kind == "phase":
-            conn = Phase(comp_ref(c, "a", f"{w}.a"), comp_ref(c, "b", f"{w}.b"),
-                         ratio=r.number(c, "ratio", f"{w}.ratio"),
-                         offset=math.radians(r.number(c, "offset", f"{w}.offset", 0.0)))
-            if conn.ratio == 0:
-                r.fail(f"{w}.ratio", "must not be 0")
-        elif kind == "fixed":
-            conn = Fixed(comp_ref(c, "component", f"{w}.component"),
-                         free_phase=r.boolean(c, "free_phase", f"{w}.free_phase", False))
-        else:
-            conn = Driver(comp_ref(c, "component", f"{w}.component"),
-                          ratio=r.number(c, "ratio", f"{w}.ratio", 1.0),
-                          offset=math.radians(r.number(c, "offset", f"{w}.offset", 0.0)))
-            if conn.ratio == 0:
-                r.fail(f"{w}.ratio", "must not be 0")
-        if isinstance(conn, (Pin, PointOnLine)) and conn.a.component == conn.b.component:
-            r.fail(f"{w}.b", f"connects component '{conn.a.component}' to itself")
-        if isinstance(conn, Phase) and conn.a == conn.b:
-            r.fail(f"{w}.b", f"connects component '{conn.a}' to itself")
+        entry = KINDS[kind]
+        r.keys(c, entry.keys, w)
+        conn = entry.read(r, c, w, point_ref, comp_ref)
+        joined = entry.components(conn)
+        if len(joined) == 2 and joined[0] == joined[1]:
+            r.fail(f"{w}.b", f"connects component '{joined[0]}' to itself")
         connections.append(conn)
-    if not any(isinstance(c, Driver) for c in connections):
+    if not any(kind_of(c) is DRIVER for c in connections):
         r.fail("connections", "no input driver: add a [[connections]] with type = \"driver\"")
 
     markers_raw = data.get("markers", [])
@@ -279,3 +244,68 @@ def assembly_from_dict(data: dict, file: str = "<assembly>") -> Assembly:
         r.keys(g, {"vector"}, "gravity")
         gravity = r.vector(g, "vector", "gravity.vector")
     return Assembly(name=name, components=components, connections=connections, markers=markers, gravity=gravity)
+
+
+# ----- writing ------------------------------------------------------------------------------------
+def _floats(v) -> list[float]:
+    return [float(x) for x in np.asarray(v, dtype=float).ravel()]
+
+
+def _check_numbers(obj, where: str) -> None:
+    """ValueError naming the field of the first NaN anywhere in the tables ``obj``."""
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            _check_numbers(v, f"{where}.{k}" if where else k)
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            _check_numbers(v, f"{where}[{i}]")
+    elif isinstance(obj, float) and math.isnan(obj):
+        raise ValueError(f"cannot write NaN into an assembly file ({where})")
+
+
+def _component_table(c: Component) -> dict:
+    out: dict = {"name": c.name}
+    if c.fixed:
+        out["fixed"] = True
+    if np.any(c.position != 0):
+        out["position"] = _floats(c.position)
+    g, b, a = c.euler
+    if g != 0 or b != 0:
+        out["euler"] = _floats(np.degrees(c.euler))
+    elif a != 0:
+        out["angle"] = math.degrees(float(a))
+    out["points"] = {k: _floats(v) for k, v in c.points.items()}
+    if c.mass:
+        out["mass"] = float(c.mass)
+    if c.com is not None:
+        out["com"] = _floats(c.com)
+    if c.inertia is not None:
+        out["inertia"] = _floats(c.inertia)
+    return out
+
+
+def assembly_to_dict(assembly: Assembly) -> dict:
+    """The assembly file's tables for ``assembly`` (mm, degrees, kg, m/s^2)."""
+    data: dict = {"format": FORMAT, "name": assembly.name, "units": "mm",
+                  "components": [_component_table(c) for c in assembly.components]}
+    data["connections"] = [kind_of(c).write(c, k) for k, c in enumerate(assembly.connections)]
+    if assembly.markers:
+        data["markers"] = [{"name": m.name, "point": str(m.point)} for m in assembly.markers]
+    if np.any(assembly.gravity != 0):
+        data["gravity"] = {"vector": _floats(assembly.gravity)}
+    _check_numbers(data, "")
+    return data
+
+
+def dump_assembly(assembly: Assembly) -> str:
+    """The assembly file text for ``assembly``: ``load_assembly`` reads it back exactly,
+    up to the degree <-> radian conversion of angles."""
+    return dumps_toml(assembly_to_dict(assembly))
+
+
+def write_assembly(assembly: Assembly, path) -> None:
+    """Write ``dump_assembly(assembly)`` to ``path`` atomically (UTF-8)."""
+    write_text(path, dump_assembly(assembly))
+
+
+save_assembly = write_assembly

@@ -1,1 +1,5 @@
-"""Matplotlib figures and animations (Agg, no pyplot state)."""
+"""Matplotlib figures and animations, drawn off-screen (Agg, no pyplot state) into bytes.
+
+``figure``: Agg figures and PNG bytes; ``trace``: an assembly and its marker paths;
+``animation``: a GIF of one cycle; ``synthesis``: target against candidate curves.
+"""

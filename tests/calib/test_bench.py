@@ -11,9 +11,10 @@ import pytest
 
 pytest.importorskip("dynamixel_sdk")
 
-from mechhw.calib.bench import bench, calibrated_torque_options, cruise, fit_torque  # noqa: E402
-from mechhw.drive import drive  # noqa: E402
-from mechhw.drivers import load_device_config  # noqa: E402
+from mechhw.calib.bench import calibrated_torque_options, cruise, fit_torque  # noqa: E402
+from mechhw.files.device import load_device_config  # noqa: E402
+from mechhw.jobs.bench import bench  # noqa: E402
+from mechhw.jobs.drive import drive  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 DEVICE = ROOT / "configs" / "devices" / "sim-xm430.toml"

@@ -18,15 +18,17 @@ import pytest
 
 from mechhw.design import mechanisms as M
 
-CONTRACT = pathlib.Path("/work/shared/contract")
 REPO = pathlib.Path(__file__).resolve().parents[2]
+CONTRACT = REPO.parent / "shared" / "contract"  # the shared contract beside the checkout
 N = 72
 T = np.arange(N + 1) / N  # includes t = 1 for cycle closure
 TOL = 1e-6  # mm
 
 
 def solver():
-    return pytest.importorskip("mechhw.design.solver", reason="solver not available yet")
+    from mechhw.design import solver as S  # a broken import must fail, never skip
+
+    return S
 
 
 # ----- independent closed forms (complex plane) --------------------------------------------
@@ -200,8 +202,7 @@ def read_csv(path, marker) -> np.ndarray:
 
 
 def cli_ready():
-    solver()
-    pytest.importorskip("mechhw.design.outputs", reason="`mechhw simulate` back end not available yet")
+    import mechhw.jobs.simulate  # noqa: F401  (a broken import must fail, never skip)
 
 
 def _mechhw_cmd():

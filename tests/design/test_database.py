@@ -10,6 +10,7 @@ import pytest
 
 from mechhw.design import curves as cv
 from mechhw.design import database as D
+from mechhw.files import database as FD
 from mechhw.design import mechanisms as M
 from mechhw.design.metric import default_metric
 from mechhw.design.model import compile_batch
@@ -77,13 +78,13 @@ def test_unclosable_traces_are_masked():
 
 def test_npz_roundtrip_without_pickle(db, tmp_path):
     path = tmp_path / "db.npz"
-    D.save(db, path)
+    FD.save_database(db, path)
     with np.load(path, allow_pickle=False) as z:  # no object arrays anywhere
         assert int(z["format"]) == D.FORMAT
         assert [str(t) for t in z["types"]] == list(M.DATABASE_TYPES)
         np.testing.assert_array_equal(z["weights"], W)
         assert all(z[k].dtype != object for k in z.files)
-    back = D.load(path)
+    back = FD.load_database(path)
     assert back.types == db.types and back.radius == db.radius
     np.testing.assert_array_equal(back.params, db.params)
     np.testing.assert_array_equal(back.curves, db.curves)
@@ -91,8 +92,8 @@ def test_npz_roundtrip_without_pickle(db, tmp_path):
     np.testing.assert_array_equal(back.shape.points, db.shape.points)
     assert back.stats == db.stats
     # compact (the shipped format): float32 curves, descriptors recomputed on load
-    D.save(db, tmp_path / "small.npz", compact=True)
-    small = D.load(tmp_path / "small.npz")
+    FD.save_database(db, tmp_path / "small.npz", compact=True)
+    small = FD.load_database(tmp_path / "small.npz")
     np.testing.assert_allclose(small.curves, db.curves, rtol=1e-6, atol=1e-4)
     np.testing.assert_allclose(small.descriptors.features, db.descriptors.features, atol=1e-4)
 
@@ -104,16 +105,16 @@ def test_bad_database_file(tmp_path):
     np.savez(p, format=np.int64(99), types=np.array(["a"]), type_index=np.zeros(1), params=np.zeros((1, 1)),
              curves=np.zeros((1, 4, 2)), anchors=np.zeros((1, 2)), weights=W, radius=np.float64(1))
     with pytest.raises(InputError, match="format"):
-        D.load(p)
+        FD.load_database(p)
     (tmp_path / "y.npz").write_text("not a zip")
     with pytest.raises(InputError):
-        D.load(tmp_path / "y.npz")
+        FD.load_database(tmp_path / "y.npz")
 
 
 def test_shipped_database_loads():
-    db = D.load(D.shipped_path())
+    db = FD.load_database(FD.shipped_path())
     assert set(db.types) == set(M.DATABASE_TYPES)
-    assert D.shipped_path().stat().st_size < 5e6
+    assert FD.shipped_path().stat().st_size < 5e6
     assert len(db) >= 8 * 400
 
 
@@ -144,8 +145,8 @@ def test_query_recovers_a_known_placement(db):
     ms = D.query(db, target, k=3)
     m = ms[0]
     assert m.index == i and m.distance < 1e-6 and not m.reversed
-    assert m.scale == pytest.approx(s, rel=1e-6) and m.angle == pytest.approx(a, abs=1e-6)
-    np.testing.assert_allclose(m.translation, t, atol=1e-4)
+    assert m.similarity.scale == pytest.approx(s, rel=1e-6) and m.angle == pytest.approx(a, abs=1e-6)
+    np.testing.assert_allclose(m.similarity.t, t, atol=1e-4)
     np.testing.assert_allclose(m.curve, target, atol=1e-4)
     # the reversed sketch finds it too (both directions are searched)
     assert D.query(db, target[::-1], k=1)[0].index == i
@@ -167,7 +168,7 @@ def test_gearbox_discards_mechanisms_that_do_not_fit(db):
         assert w >= cw - 1e-6 and h >= ch - 1e-6
         radii = M.gear_radii(mt.build(m.params))
         d = m.params[mt.param_names.index("distance")]
-        assert max(w, h) >= m.scale * (d + min(radii.values())) * 0.99
+        assert max(w, h) >= m.similarity.scale * (d + min(radii.values())) * 0.99
     W_, H_ = (0.6 * (boxed[0].extent[2] - boxed[0].extent[0]), 1e4)
     small = D.query(db, target, k=5, per_type=1, gearbox=(W_, H_))
     assert all(m.extent[2] - m.extent[0] <= W_ for m in small)

@@ -215,7 +215,7 @@ def test_simulate_batch_over_one_type():
 def test_dump_is_valid_toml(name):
     import tomllib
 
-    from mechhw.design.toml_out import dump_assembly
+    from mechhw.files.assembly import dump_assembly
 
     mt = M.get(name)
     asm = mt.build(mt.default)
@@ -228,18 +228,15 @@ def test_dump_is_valid_toml(name):
 
 
 def _loader():
-    for mod in ("mechhw.design.files", "mechhw.files"):
-        try:
-            return __import__(mod, fromlist=["load_assembly"])
-        except ImportError:
-            pass
-    pytest.skip("assembly loader not available yet")
+    import mechhw.files.assembly
+
+    return mechhw.files.assembly
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_dump_round_trip_through_loader(name, tmp_path):
     files = _loader()
-    from mechhw.design.toml_out import dump_assembly
+    from mechhw.files.assembly import dump_assembly
 
     mt = M.get(name)
     asm = mt.build(mt.default)
@@ -277,7 +274,7 @@ def test_written_file_simulates_like_the_closed_form(name, tmp_path):
     """build -> dump_assembly -> load_assembly -> simulate reproduces the closed-form path."""
     S = solver()
     files = _loader()
-    from mechhw.design.toml_out import write_assembly
+    from mechhw.files.assembly import write_assembly
 
     mt = M.get(name)
     p = mt.sample(np.random.default_rng(4), 1)[0]
@@ -288,13 +285,13 @@ def test_written_file_simulates_like_the_closed_form(name, tmp_path):
 
 
 def test_dump_rejects_what_format_1_cannot_say():
-    from mechhw.design.toml_out import dump_assembly
+    from mechhw.files.assembly import dump_assembly
 
     asm = M.get("geared_fivebar_r-1").build(M.get("geared_fivebar_r-1").default)
     for c in asm.connections:
         if isinstance(c, Phase):
             c.profile = lambda a: (a, np.ones_like(a))
-    with pytest.raises(ValueError, match="non-circular"):
+    with pytest.raises(ValueError, match="plain callable"):
         dump_assembly(asm)
 
 
@@ -308,18 +305,14 @@ def test_format_doc_snippets_are_valid_toml():
     text = (pathlib.Path(__file__).resolve().parents[2] / "docs" / "assembly-format.md").read_text()
     blocks = re.findall(r"```toml\n(.*?)```", text, flags=re.S)
     assert len(blocks) >= 8
-    try:
-        from mechhw.files import CONNECTION_KEYS, COMPONENT_KEYS
-    except ImportError:
-        CONNECTION_KEYS = COMPONENT_KEYS = None
+    from mechhw.files.assembly import CONNECTION_KEYS, COMPONENT_KEYS
+
     kinds = set()
     for b in blocks:
         doc = tomllib.loads(b)
         for c in doc.get("connections", []):
             kinds.add(c["type"])
-            if CONNECTION_KEYS:
-                assert set(c) <= CONNECTION_KEYS[c["type"]], c
+            assert set(c) <= CONNECTION_KEYS[c["type"]], c
         for c in doc.get("components", []):
-            if COMPONENT_KEYS:
-                assert set(c) <= COMPONENT_KEYS, c
+            assert set(c) <= COMPONENT_KEYS, c
     assert kinds == {"pin", "point_on_line", "phase", "fixed", "driver"}

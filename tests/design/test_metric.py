@@ -9,6 +9,7 @@ from scipy.optimize import linprog
 from mechhw import cli
 from mechhw.design import curves as cv
 from mechhw.design import metric as mt
+from mechhw.files import metric as mf
 from mechhw.errors import InputError
 
 DATA = mt.resources.files("mechhw") / "data"
@@ -77,8 +78,8 @@ def test_propose_pairs_distinct_and_excluding():
 
 def test_training_pairs_are_deterministic_and_shipped(tmp_path):
     a, b = mt.make_training_pairs(0), mt.make_training_pairs(0)
-    assert json.dumps(a.to_json()) == json.dumps(b.to_json())
-    mt.save_pairs(a, tmp_path / "p.json")
+    assert json.dumps(mf.pairs_to_json(a)) == json.dumps(mf.pairs_to_json(b))
+    mf.save_pairs(a, tmp_path / "p.json")
     shipped = (DATA / "metric_pairs.json").read_text()
     assert (tmp_path / "p.json").read_text() == shipped
 
@@ -86,7 +87,7 @@ def test_training_pairs_are_deterministic_and_shipped(tmp_path):
 def test_default_metric_is_the_one_trained_on_the_shipped_pairs():
     m = mt.default_metric()
     assert m.names == mt.NAMES and m.gamma == 1.0 and len(m.weights) == 8
-    again = mt.train(mt.load_pairs(DATA / "metric_pairs.json"), m.gamma, m.k_reg, m.n_samples)
+    again = mt.train(mf.load_pairs(DATA / "metric_pairs.json"), m.gamma, m.k_reg, m.n_samples)
     np.testing.assert_allclose(again.weights, m.weights, rtol=1e-5, atol=1e-8)
     assert m.info["similar_below_gamma"] > 0.95
 
@@ -115,15 +116,15 @@ def test_retrain_adds_pairs_and_bumps_version():
 
 def test_metric_file_roundtrip_and_validation(tmp_path):
     m = mt.Metric(np.arange(8.0), gamma=1.0, k_reg=1e-3, version=3)
-    mt.save_metric(m, tmp_path / "m.json")
-    back = mt.load_metric(tmp_path / "m.json")
+    mf.save_metric(m, tmp_path / "m.json")
+    back = mf.load_metric(tmp_path / "m.json")
     np.testing.assert_array_equal(back.weights, m.weights)
     assert back.version == 3
-    bad = m.to_json()
+    bad = mf.metric_to_json(m)
     bad["weights"] = [1, 2, -3, 4, 5, 6, 7, 8]
     (tmp_path / "bad.json").write_text(json.dumps(bad))
     with pytest.raises(InputError, match="weights"):
-        mt.load_metric(tmp_path / "bad.json")
+        mf.load_metric(tmp_path / "bad.json")
 
 
 def curve_obj(n=20, r=1.0):
@@ -143,21 +144,21 @@ def curve_obj(n=20, r=1.0):
 def test_bad_pairs_file_names_the_field(tmp_path, mutate, field):
     data = {"format": 1, "curves": [curve_obj(), curve_obj(r=2.0)],
             "pairs": [{"a": 0, "b": 1, "label": "similar"}, {"a": 0, "b": curve_obj(30, 5.0), "label": "dissimilar"}]}
-    mt.pairs_from_json(json.loads(json.dumps(data)), "ok.json")  # the unmutated file is fine
+    mf.pairs_from_json(json.loads(json.dumps(data)), "ok.json")  # the unmutated file is fine
     mutate(data)
     path = tmp_path / "pairs.json"
     path.write_text(json.dumps(data))
     with pytest.raises(InputError) as e:
-        mt.load_pairs(path)
+        mf.load_pairs(path)
     assert e.value.field == field and e.value.file == str(path)
 
 
 def test_cli_train_writes_metric_and_bad_input_writes_nothing(tmp_path, capsys):
     pairs = tmp_path / "pairs.json"
-    mt.save_pairs(mt.make_training_pairs(2, n_similar=10, n_dissimilar=10), pairs)
+    mf.save_pairs(mt.make_training_pairs(2, n_similar=10, n_dissimilar=10), pairs)
     out = tmp_path / "metric.json"
     assert cli.main(["metric", "train", str(pairs), "--out", str(out)]) == 0
-    m = mt.load_metric(out)
+    m = mf.load_metric(out)
     assert m.info["pairs"] == 20
     bad = tmp_path / "bad.json"
     bad.write_text('{"pairs": [{"a": 0, "b": 1, "label": "similar"}')

@@ -7,7 +7,7 @@ from mechhw.design import mechanisms
 from mechhw.design import schedule as sc
 from mechhw.design.dynamics import driver_torque, generalized
 from mechhw.design.solver import simulate
-from mechhw.design.timing import PhaseProfile
+from mechhw.design.gears.noncircular import PhaseProfile
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,10 @@ import numpy as np
 import pytest
 
 from mechhw.design import database as D
+from mechhw.files import database as FD
 from mechhw.design import mechanisms as M
+from mechhw.design import fit as F
+from mechhw.design import placement as P
 from mechhw.design import synthesis as S
 from mechhw.design.model import euler_matrix
 from mechhw.design.solver import simulate
@@ -28,7 +31,7 @@ def _rot2(a):
 
 def build3d(p):
     """A four-bar whose plane is tilted by (gamma, beta) = p[6:8]: a non-planar assembly."""
-    return S.place_assembly(fourbar(*p[:6]), S.Similarity(1.0, euler_matrix(p[6], p[7], 0.0), np.zeros(3)))
+    return P.place_assembly(fourbar(*p[:6]), P.Similarity(1.0, euler_matrix(p[6], p[7], 0.0), np.zeros(3)))
 
 
 @pytest.mark.parametrize("name", ["fourbar", "geared_fivebar_r-2", "geared_slider_r1"])
@@ -37,7 +40,7 @@ def test_ift_gradient_matches_finite_differences_of_the_objective(name):
     p = mt.sample(np.random.default_rng(4), 1)[0]
     ph = np.arange(16) / 16 + 0.01
     target = mt.trace(p * 1.03, ph)[:, :2] + 0.5  # somewhere near, not at the optimum
-    sim = S.Similarity(1.2, _rot2(0.3), np.array([3.0, -2.0]))
+    sim = P.Similarity(1.2, _rot2(0.3), np.array([3.0, -2.0]))
     F, g = S.objective(mt.build_fn, p, target, ph, similarity=sim)
     h = 1e-5 * np.maximum(1.0, np.abs(p))
     fd = np.array([(S.objective(mt.build_fn, p + h[k] * e, target, ph, similarity=sim)[0]
@@ -53,7 +56,7 @@ def test_full_gradient_with_placement_and_phases(extra):
     build = FB.build_fn
     m = 12
     target = FB.trace(P_TRUE, np.arange(m) / m)[:, :2] * 1.1 + 3.0
-    prob = S._Problem(build, target, "P", True, None, FB.nparams, S.Similarity.identity(2), 1e-6, extra)
+    prob = S._Problem(build, target, "P", True, None, FB.nparams, P.Similarity.identity(2), 1e-6, extra)
     prob.c0, prob.c1 = np.array([5.0, 20.0]), target.mean(0)
     e = np.arange(m) / m + 0.02 if extra == "phases" else [0.03]
     theta = np.concatenate([P_TRUE, [0.1, 0.2, 1.0, -1.0], e])
@@ -74,8 +77,8 @@ def test_place_assembly_moves_the_marker_by_the_similarity():
     asm = mt.build(mt.default)
     ph = np.arange(36) / 36
     x = simulate(asm, ph + 0.1).marker("P")
-    sim = S.Similarity(1.7, _rot2(0.7), np.array([30.0, -12.0]))
-    placed = simulate(S.place_assembly(asm, sim, phase_shift=0.1), ph).marker("P")
+    sim = P.Similarity(1.7, _rot2(0.7), np.array([30.0, -12.0]))
+    placed = simulate(P.place_assembly(asm, sim, phase_shift=0.1), ph).marker("P")
     np.testing.assert_allclose(placed[:, :2], sim.apply(x), atol=1e-9)
     np.testing.assert_allclose(placed[:, 2], 0.0, atol=1e-12)
 
@@ -83,8 +86,8 @@ def test_place_assembly_moves_the_marker_by_the_similarity():
     for name in ("fourbar", "crank_slider", "geared_fivebar_r-2", "geared_slider_r1"):
         asm = M.get(name).build(M.get(name).default)
         R = euler_matrix(0.4, -0.9, 0.3)
-        sim3 = S.Similarity(0.5, R, np.array([1.0, 2.0, 3.0]))
-        placed3 = simulate(S.place_assembly(asm, sim3), ph).marker("P")
+        sim3 = P.Similarity(0.5, R, np.array([1.0, 2.0, 3.0]))
+        placed3 = simulate(P.place_assembly(asm, sim3), ph).marker("P")
         np.testing.assert_allclose(placed3, sim3.apply(simulate(asm, ph).marker("P")), atol=1e-6)
 
 
@@ -105,11 +108,11 @@ def test_arc_correspondence_recovers_the_phases():
     true = np.mod(np.linspace(0, 1, 15, endpoint=False) + 0.37, 1.0)
     target = FB.trace(P_TRUE, true)[:, :2]
     # arc-length correspondence is exact only for uniform speed: the pairing error stays small
-    ph = S.arc_correspondence(dense, target)
-    assert np.abs(S._interp_closed(dense, ph) - target).max() < 0.25 * np.ptp(target, axis=0).max()
+    ph = F.arc_correspondence(dense, target)
+    assert np.abs(F.interp_closed(dense, ph) - target).max() < 0.25 * np.ptp(target, axis=0).max()
     # the closest-point correspondence of points on the curve is exact
-    np.testing.assert_allclose(S._interp_closed(dense, S.closest_correspondence(dense, target)), target, atol=1e-3)
-    assert S.best_shift(dense, target, true - 0.2) == pytest.approx(0.2, abs=2e-3)
+    np.testing.assert_allclose(F.interp_closed(dense, F.closest_correspondence(dense, target)), target, atol=1e-3)
+    assert F.best_shift(dense, target, true - 0.2) == pytest.approx(0.2, abs=2e-3)
 
 
 @pytest.mark.parametrize("method", ["lbfgsb", "trf"])
@@ -130,7 +133,7 @@ def test_resynthesize_a_known_fourbar(timing, method):
 
 
 def test_optimization_improves_the_database_seed():
-    db = D.load(D.shipped_path())
+    db = FD.load_database(FD.shipped_path())
     mt = M.get("geared_fivebar_r-1")
     p = mt.sample(np.random.default_rng(11), 1)[0]
     target = mt.trace(p, np.arange(30) / 30)[:, :2] * 1.4 + np.array([20.0, 5.0])
@@ -142,13 +145,13 @@ def test_optimization_improves_the_database_seed():
     # the placed assembly traces the optimized curve
     asm = res.assembly(0)
     x = simulate(asm, np.arange(720) / 720).marker("P")[:, :2]
-    np.testing.assert_allclose(S.curve_distance(target, x), S.curve_distance(target, best.result.curve), atol=1e-6)
+    np.testing.assert_allclose(F.curve_distance(target, x), F.curve_distance(target, best.result.curve), atol=1e-6)
 
 
 def test_3d_target_with_tilt_parameters_converges():
     p_true = np.array([12.0, 35.0, 30.0, 40.0, 10.0, 15.0, 0.5, -0.3])
     ph = np.arange(24) / 24
-    target = S.trace(build3d, p_true, phases=ph)
+    target = F.trace(build3d, p_true, phases=ph)
     assert np.ptp(target, axis=0).min() > 10  # a genuinely 3-D curve
     p0 = p_true + np.array([1.0, -2, 2, -2, 2, -2, 0.15, 0.1])
     lo = np.array([5, 20, 20, 25, -30, -30, -np.pi, -np.pi / 2])

@@ -10,12 +10,13 @@ import pytest
 
 pytest.importorskip("dynamixel_sdk")
 
-from mechhw.drivers import config_from_dict, load_device_config, open_driver  # noqa: E402
+from mechhw.drivers import open_driver  # noqa: E402
 from mechhw.drivers.base import DeviceConfig  # noqa: E402
 from mechhw.drivers.dynamixel import DynamixelDriver, PositionUnwrapper  # noqa: E402
 from mechhw.drivers.sim.dxl_server import start_sim  # noqa: E402
 from mechhw.drivers.sim.motor import constant_load  # noqa: E402
 from mechhw.errors import DeviceError, DeviceFault, DeviceTimeout, InputError, PortLost  # noqa: E402
+from mechhw.files.device import config_from_dict, load_device_config  # noqa: E402
 from tests.fakes.dxl_proxy import DxlFaultProxy  # noqa: E402
 
 TOL_REV = 0.5 / 360.0
@@ -310,7 +311,7 @@ def test_lost_or_damaged_reply_is_retried(proxied, fault):
 def test_stale_reply_of_other_length_is_skipped(proxied):
     """A late 77-byte reply to an earlier READ must not be taken as the 10-byte block."""
     d, proxy, srv = proxied
-    from mechhw.drivers.sim import dxl_protocol as P
+    from mechhw.drivers.dynamixel import protocol as P
 
     srv.servos[0].theta = 1.234  # somewhere recognisable
     for _ in range(3):  # a retry (loaded host) would flush the injected packet unread

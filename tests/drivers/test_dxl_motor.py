@@ -1,15 +1,14 @@
 """Servo physics against closed form, stepping simulated time (no sleeping, no I/O)."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 
 import pytest
 
-from mechhw.drivers.sim import dxl_protocol as P
-from mechhw.drivers.sim.motor import TWO_PI, Crank, DCMotor, Friction, Profile, Thermal, constant_load, load_from_table
-from mechhw.drivers.sim.dxl_table import XL430_W250, XM430_W350
+from mechhw.drivers.dynamixel import protocol as P
+from mechhw.drivers.sim.motor import TWO_PI, DCMotor, Friction, Profile, Thermal, constant_load, load_from_table
+from mechhw.drivers.dynamixel.table import XL430_W250, XM430_W350
 from mechhw.drivers.sim.servo import HW_OVERHEAT, HW_OVERLOAD, ServoParams, ServoSim
 
 VEL_UNIT_RPS = 0.229 / 60.0
@@ -17,7 +16,7 @@ VEL_UNIT_RPS = 0.229 / 60.0
 
 def make(model="XM430-W350", load=None, ratio=1.0, friction=(0.0, 0.0), **params):
     p = ServoParams(friction=Friction(*friction), **params)
-    return ServoSim(model, crank=Crank(ratio=ratio, load=load), params=p)
+    return ServoSim(model, plant=load, ratio=ratio, params=p)
 
 
 def put(s: ServoSim, name: str, value: int) -> None:
@@ -261,17 +260,3 @@ def test_current_based_position_limits_torque_to_goal_current():
     run(s, 1.0)
     assert abs(s.I) == pytest.approx(200 * 0.00269, rel=0.01)
     assert s.get("Present Position") < 100
-
-
-def test_design_load_predicts_a_third_speed():
-    """G + c w^2 from 10 and 30 rpm reproduces the design's own torque at 20 rpm."""
-    from mechhw.drivers.sim.loads import design_torque, load_from_design
-
-    path = str(Path(__file__).resolve().parents[2] / "configs/examples/fourbar.toml")
-    f = load_from_design(path, steps=90)
-    ph, t20 = design_torque(path, 20.0, steps=90)
-    got = np.array([f(p, 20.0 / 60.0) for p in ph])
-    scale = np.abs(t20).max()
-    assert scale > 0
-    assert np.abs(got - t20).max() <= 1e-3 * scale
-    assert f(ph[7] + 3.0, -20.0 / 60.0) == pytest.approx(got[7])  # periodic, even in speed

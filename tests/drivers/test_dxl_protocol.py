@@ -2,7 +2,7 @@
 
 import pytest
 
-from mechhw.drivers.sim import dxl_protocol as P
+from mechhw.drivers.dynamixel import protocol as P
 
 # (id, instruction, params) -> full packet, as printed in the e-Manual's Protocol 2.0 page
 GOLDEN = [

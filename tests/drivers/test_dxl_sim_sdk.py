@@ -6,7 +6,7 @@ import pytest
 
 sdk = pytest.importorskip("dynamixel_sdk")
 
-from mechhw.drivers.sim import dxl_protocol as P  # noqa: E402
+from mechhw.drivers.dynamixel import protocol as P  # noqa: E402
 from mechhw.drivers.sim.dxl_server import start_sim  # noqa: E402
 from mechhw.drivers.sim.servo import HW_OVERLOAD  # noqa: E402
 

@@ -19,6 +19,8 @@ from mechhw.drivers.base import DeviceConfig
 from mechhw.drivers.sim.stepper_sim import StepperSim
 from mechhw.drivers.stepper import StepperDriver
 from mechhw.errors import DeviceError, DeviceFault, PortLost
+from mechhw.jobs.drive import move_profile
+from mechhw.files.device import load_device_config, options_for
 from tests.fakes.faulty_serial import FaultySerial
 from tests.fakes.stepper_fixtures import TICK, require_toolchain
 
@@ -41,7 +43,7 @@ def schedule(t_end: float, rps: float, start: float = 0.0, n: int = 101):
 @pytest.fixture
 def drv():
     require_toolchain()
-    d = StepperDriver(config())
+    d = StepperDriver(config(), move_profile=move_profile)
     yield d
     d.close()
 
@@ -92,7 +94,8 @@ def test_retransmission_through_a_lossy_link_keeps_the_exact_count():
         # exchange in six is damaged somewhere
         lossy = FaultySerial(raw, drop=0.004, corrupt=0.004, seed=3)
         # a bad link gets more patience: retries, watchdog and lead are device-file options
-        d = StepperDriver(config(index=False, retries=12, watchdog_ms=2000, lead_s=0.4), transport=lossy)
+        d = StepperDriver(config(index=False, retries=12, watchdog_ms=2000, lead_s=0.4), transport=lossy,
+                          move_profile=move_profile)
         try:
             d.enable()
             d.home()  # index = false: here is zero
@@ -139,7 +142,7 @@ def test_port_vanishing_is_port_lost(drv):
 
 def test_host_silence_trips_the_firmware_watchdog():
     require_toolchain()
-    with StepperDriver(config(keepalive_s=0)) as d:
+    with StepperDriver(config(keepalive_s=0), move_profile=move_profile) as d:
         d.enable()
         assert d.sim.stats()["enabled"] is True
         time.sleep(0.8)
@@ -186,8 +189,18 @@ def test_schedule_over_max_rpm_is_refused_before_moving(drv):
 
 def test_device_files_describe_a_stepper():
     for name, port in (("sim-stepper", "sim"), ("uno-stepper", "/dev/ttyACM0")):
-        data = tomllib.loads((ROOT / "configs" / "devices" / f"{name}.toml").read_text())
+        path = ROOT / "configs" / "devices" / f"{name}.toml"
+        data = tomllib.loads(path.read_text())
         assert data["format"] == 1 and data["kind"] == "stepper" and data["port"] == port
-        fields = {k: v for k, v in data.items() if k != "format"}
-        cfg = DeviceConfig(**fields)
+        cfg = load_device_config(path)
         assert cfg.baud == 250000 and cfg.options["steps_per_rev"] * cfg.options["microsteps"] == USTEPS
+        assert options_for(cfg).steps_per_motor_rev == USTEPS
+
+
+def test_move_without_a_profile_is_refused_before_moving():
+    require_toolchain()
+    with StepperDriver(config()) as d:
+        d.enable()
+        with pytest.raises(DeviceError, match="move_to needs a move profile"):
+            d.move_to(0.5)
+        assert d.sim.stats()["steps"] == 0

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from mechhw.drivers.base import DeviceConfig
-from mechhw.drivers.stepper import ClockSync, StepperDriver, compress, step_times, trapezoid
+from mechhw.drivers.stepper import ClockSync, Link, StepperDriver, StepperOptions, compress, step_times
+from mechhw.jobs.drive import move_profile
 from mechhw.firmware import protocol as P
 
 
@@ -62,14 +63,15 @@ def test_compress_enforces_min_interval():
     assert np.all(np.diff(np.concatenate(([0], got))) >= P.MIN_INTERVAL)
 
 
-def test_trapezoid_respects_limits():
-    t, x = trapezoid(2.0, 1.0, 4.0)
+def test_move_profile_is_the_design_trapezoid_within_limits():
+    """The stepper's move_to plays the design's rest-to-rest trapezoid (closed-form duration)."""
+    t, x = move_profile(2.0, 1.0, 4.0)
     v = np.diff(x) / np.diff(t)
-    assert x[0] == 0 and x[-1] == pytest.approx(2.0)
+    assert x[0] == 0 and x[-1] == 2.0
     assert v.max() <= 1.0 + 1e-6
     assert t[-1] == pytest.approx(2.0 / 1.0 + 1.0 / 4.0, rel=1e-6)  # d/v + v/a
-    t, x = trapezoid(-0.01, 1.0, 4.0)  # triangle
-    assert x[-1] == pytest.approx(-0.01) and t[-1] == pytest.approx(2 * np.sqrt(0.01 / 4.0))
+    t, x = move_profile(-0.01, 1.0, 4.0)  # triangle
+    assert x[-1] == -0.01 and t[-1] == pytest.approx(2 * np.sqrt(0.01 / 4.0))
 
 
 def test_clock_sync_recovers_rate_and_offset_across_a_wrap():
@@ -89,9 +91,48 @@ def test_unit_conversions_use_ratio_direction_and_offset():
                        zero_offset=0.25, options={"steps_per_rev": 200, "microsteps": 8})
     drv = StepperDriver.__new__(StepperDriver)  # conversions only: no port, no thread
     drv.config = cfg
-    drv.steps_per_motor_rev = 1600
+    drv.steps_per_motor_rev = StepperOptions(steps_per_rev=200, microsteps=8).steps_per_motor_rev
+    assert drv.steps_per_motor_rev == 1600
     assert drv.crank_to_steps(0.0) == pytest.approx(-0.25 * 3 * 1600)
     for crank in (-1.3, 0.0, 0.7, 12.25):
         assert drv.steps_to_crank(drv.crank_to_steps(crank)) == pytest.approx(crank)
         assert drv.steps_to_crank(drv.crank_to_steps(crank)) == pytest.approx(
             cfg.motor_to_crank(drv.crank_to_steps(crank) / 1600))
+
+
+class _DeafPort:
+    """A port that never answers (counts what is written)."""
+
+    def __init__(self):
+        self.writes = 0
+
+    in_waiting = 0
+
+    def write(self, data):
+        self.writes += 1
+        return len(data)
+
+    def read(self, n=1):
+        return b""
+
+
+def test_link_timeout_backs_off_and_follows_measured_round_trips():
+    link = Link(_DeafPort(), "x", reply_timeout=0.01, retries=3)
+    assert [link.wait_s(k) for k in range(4)] == [0.01, 0.02, 0.04, 0.04]
+    for _ in range(50):  # a slow host: every exchange takes 30 ms
+        link._sample_rtt(0.030)
+    assert link.srtt == pytest.approx(0.030) and link.rttvar < 1e-4
+    assert link.wait_s(0) == pytest.approx(0.030 + 4 * link.rttvar)
+    link.srtt, link.rttvar = 0.001, 0.0  # a fast one never goes below the configured least wait
+    assert link.wait_s(0) == 0.01
+
+
+def test_link_gives_up_after_retries_naming_the_total_wait():
+    from mechhw.errors import DeviceTimeout
+    from mechhw.firmware import protocol as P
+
+    port = _DeafPort()
+    link = Link(port, "deaf", reply_timeout=0.002, retries=2)  # waits 2 + 4 + 8 ms
+    with pytest.raises(DeviceTimeout, match=r"deaf: no valid reply to command 0x.. after 3 tries in 14 ms"):
+        link.transact(P.req_status())
+    assert port.writes == 3

@@ -20,7 +20,7 @@ import threading
 import time
 import tty
 
-from mechhw.drivers.sim import dxl_protocol as P
+from mechhw.drivers.dynamixel import protocol as P
 
 
 class DxlFaultProxy:

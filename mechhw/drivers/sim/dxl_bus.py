@@ -9,7 +9,7 @@ list order). Status Return Level 0 answers PING only, 1 also READ, 2 everything.
 
 from __future__ import annotations
 
-from mechhw.drivers.sim import dxl_protocol as P
+from mechhw.drivers.dynamixel import protocol as P
 from mechhw.drivers.sim.servo import ServoSim
 
 Reply = tuple[float, bytes]  # (return delay s, status packet bytes)

@@ -21,9 +21,9 @@ import time
 import tty
 from typing import Callable
 
-from mechhw.drivers.sim import dxl_protocol as P
+from mechhw.drivers.dynamixel import protocol as P
 from mechhw.drivers.sim.dxl_bus import DxlBus
-from mechhw.drivers.sim.motor import Crank
+from mechhw.drivers.sim.plant import CrankPlant
 from mechhw.drivers.sim.servo import ServoParams, ServoSim
 
 TICK_S = 0.002  # physics/watchdog advance when the bus is idle
@@ -137,24 +137,30 @@ def start_sim(model: str = "XM430-W350", ids=(1,), baud: int = 1_000_000, load=N
               clock: Callable[[], float] = time.monotonic, model_wire_time: bool = True) -> DxlPtyServer:
     """Start servos with the given IDs (pre-configured to ``baud``) on a new pty.
 
-    ``load`` is a ``load_torque(phase_rev, speed_rps)`` callable at the crank (N m), used
-    for every servo; ``ratio``/``direction`` map servo output revs to crank revs.
+    ``load`` is what each servo turns: a ``load(phase_rev, speed_rps)`` callable at the
+    crank (N m; every servo gets its own rigid crank with it), or one ``CrankPlant``
+    (``plant.py``; one servo only). ``ratio``/``direction`` map servo output revs to crank revs.
     """
+    if isinstance(load, CrankPlant) and len(tuple(ids)) != 1:
+        raise ValueError("a crank plant is one mechanism: give it to a single servo")
     t0 = clock()
     servos = [
-        ServoSim(model, dxl_id=i, baud=baud, crank=Crank(ratio=ratio, direction=direction, load=load),
+        ServoSim(model, dxl_id=i, baud=baud, plant=load, ratio=ratio, direction=direction,
                  params=params or ServoParams(), t0=t0)
         for i in ids
     ]
     return DxlPtyServer(DxlBus(servos, baud=baud), clock=clock, model_wire_time=model_wire_time)
 
 
-def serve(model: str = "XM430-W350", ids=(1,), baud: int = 1_000_000, load_path: str | None = None,
+def serve(model: str = "XM430-W350", ids=(1,), baud: int = 1_000_000, load=None,
           ratio: float = 1.0, out=print) -> int:
-    """Run a simulated bus until SIGINT/SIGTERM; the first line written is ``port: /dev/pts/N``."""
+    """Run a simulated bus until SIGINT/SIGTERM; the first line written is ``port: /dev/pts/N``.
+
+    ``load``: a ``load(phase_rev, speed_rps)`` callable (N m at the crank) or None.
+    """
     import signal
 
-    from mechhw.drivers.sim import dxl_table as T
+    from mechhw.drivers.dynamixel import table as T
     from mechhw.errors import InputError
 
     if model not in T.MODELS:
@@ -164,11 +170,6 @@ def serve(model: str = "XM430-W350", ids=(1,), baud: int = 1_000_000, load_path:
     for i in ids:
         if not 0 <= i <= 252:
             raise InputError("--id", "id", f"Dynamixel IDs are 0..252, got {i}")
-    load = None
-    if load_path:
-        from mechhw.drivers.sim.loads import load_from_file
-
-        load = load_from_file(load_path, "--load")
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

@@ -2,25 +2,23 @@
 
 Everything is at the servo's output shaft (after the gearbox) in SI units: angle in
 rad, speed in rad/s, torque in N m, current in A, voltage in V, time in s. The crank
-sits behind a further transmission of ``ratio`` output revolutions per crank revolution.
+sits behind a further transmission of ``ratio`` output revolutions per crank revolution;
+what it does is the plant's (``plant.py``). Load callables of crank phase and speed are
+built here from a torque table.
 
 The electrical time constant (L/R, tens of µs) is neglected: I = (V - Ke w) / R.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
-from typing import Callable
 
 import numpy as np
 
-TWO_PI = 2.0 * math.pi
+from mechhw.drivers.sim.plant import LoadTorque
 
-#: load_torque(crank_phase_rev, crank_speed_rps) -> torque the motor must supply at the
-#: crank to keep it turning (N m, positive opposes positive rotation).
-LoadTorque = Callable[[float, float], float]
+TWO_PI = 2.0 * math.pi
 
 
 @dataclasses.dataclass
@@ -78,33 +76,6 @@ class Friction:
 
     coulomb_Nm: float = 0.0
     viscous_Nms: float = 0.0
-
-
-@dataclasses.dataclass
-class Crank:
-    """The driven mechanism behind the servo horn.
-
-    ``ratio`` servo output revs per crank rev, ``direction`` ±1, ``load`` the required
-    crank torque vs phase (None = free crank), ``inertia`` at the crank (kg m^2).
-    """
-
-    ratio: float = 1.0
-    direction: int = 1
-    load: LoadTorque | None = None
-    inertia: float = 0.0
-
-    def phase(self, shaft_rad: float) -> float:
-        return self.direction * shaft_rad / TWO_PI / self.ratio
-
-    def shaft_load(self, shaft_rad: float, shaft_w: float) -> float:
-        """Load torque reflected to the output shaft (N m)."""
-        if self.load is None:
-            return 0.0
-        speed = self.direction * shaft_w / TWO_PI / self.ratio
-        return self.direction * float(self.load(self.phase(shaft_rad), speed)) / self.ratio
-
-    def reflected_inertia(self) -> float:
-        return self.inertia / self.ratio**2
 
 
 @dataclasses.dataclass
@@ -226,19 +197,6 @@ def load_from_table(phase, torque_Nm, speed_coeff=None) -> LoadTorque:
             return float(np.interp(x, xp, fp) + np.interp(x, xp, fq) * (TWO_PI * speed_rps) ** 2)
 
     return load_torque
-
-
-def load_from_csv(path) -> LoadTorque:
-    """Load a ``phase,torque_Nm`` CSV (what ``mechhw simulate`` writes as torque.csv)."""
-    phase, torque = [], []
-    with open(path, newline="") as f:
-        rows = csv.DictReader(f)
-        if not rows.fieldnames or "phase" not in rows.fieldnames or "torque_Nm" not in rows.fieldnames:
-            raise ValueError(f"{path}: needs columns 'phase' and 'torque_Nm', has {rows.fieldnames}")
-        for r in rows:
-            phase.append(float(r["phase"]))
-            torque.append(float(r["torque_Nm"]))
-    return load_from_table(phase, torque)
 
 
 def constant_load(torque_Nm: float) -> LoadTorque:

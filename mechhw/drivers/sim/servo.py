@@ -2,7 +2,9 @@
 
 No I/O: the bus shell (``dxl_server``) hands it decoded requests with a time stamp.
 Time comes from the caller (``advance(t)``, seconds on any monotonic clock), so tests
-step it without sleeping. Physics integrates in fixed sub-steps of ``dt`` seconds.
+step it without sleeping. Physics integrates in fixed sub-steps of ``dt`` seconds: the
+motor's torque goes to a crank plant (``plant.CrankPlant``: the built-in load model, or a
+co-simulated world) and the crank's motion comes back from it.
 
 Controller model (a plausible stand-in, not ROBOTIS firmware): velocity loop
 ``V = Ke w_ref + Kp (w_ref - w) + Ki ∫(w_ref - w)`` with gains scaled by the Velocity
@@ -16,9 +18,10 @@ import dataclasses
 import math
 import threading
 
-from mechhw.drivers.sim import dxl_protocol as P
-from mechhw.drivers.sim import dxl_table as T
-from mechhw.drivers.sim.motor import TWO_PI, Crank, DCMotor, Friction, OverloadMonitor, Profile, Thermal
+from mechhw.drivers.dynamixel import protocol as P
+from mechhw.drivers.dynamixel import table as T
+from mechhw.drivers.sim.motor import TWO_PI, DCMotor, Friction, OverloadMonitor, Profile, Thermal
+from mechhw.drivers.sim.plant import CrankPlant, as_plant
 
 TABLE_EXTENT = 661  # bytes addressable by READ (X series, up to the indirect data area)
 
@@ -45,14 +48,23 @@ class ServoParams:
 
 
 class ServoSim:
-    """A simulated servo on the bus. Thread-safe: every public method takes ``lock``."""
+    """A simulated servo on the bus. Thread-safe: every public method takes ``lock``.
+
+    ``plant``: what the servo horn turns, a ``CrankPlant`` or a ``load(phase_rev,
+    speed_rps)`` callable (N m at the crank), None for a free crank; ``ratio`` servo output
+    revs per crank rev and ``direction`` (+1/-1) map the output shaft to the crank.
+    """
 
     def __init__(self, model: T.Model | str = "XM430-W350", dxl_id: int = 1, baud: int = 1_000_000,
-                 crank: Crank | None = None, params: ServoParams | None = None, t0: float = 0.0):
+                 plant=None, ratio: float = 1.0, direction: int = 1, params: ServoParams | None = None,
+                 t0: float = 0.0):
         self.model = T.model_by_name(model) if isinstance(model, str) else model
         self.params = params or ServoParams()
-        self.crank = crank or Crank()
         self.motor = DCMotor.from_spec(self.model.spec)
+        self.ratio, self.direction = float(ratio), int(direction)
+        self._s = self.direction * self.ratio  # shaft angle = s * crank angle
+        self.plant: CrankPlant = as_plant(plant)
+        self.plant.attach(self.motor.J * self._s**2, 0.0, 0.0)
         self.lock = threading.RLock()
         self.mem = bytearray(TABLE_EXTENT)
         self._factory(keep_id=False, keep_baud=False)
@@ -60,8 +72,6 @@ class ServoSim:
         self.set("Baud Rate", {v: k for k, v in T.BAUD_RATES.items()}[baud])
         self.t = t0
         self.t_boot = t0
-        self.theta = 0.0  # output shaft angle, rad (continuous, physical)
-        self.w = 0.0  # rad/s
         self.V = 0.0  # terminal voltage, V
         self.I = 0.0  # A
         self.tau = 0.0  # motor torque, N m
@@ -72,6 +82,21 @@ class ServoSim:
         self.encoder_fault = False  # settable by tests
         #: set to a list to record (t s, shaft angle rad) after every advance: ground truth
         self.history: list[tuple[float, float]] | None = None
+
+    # ----- the shaft, from the plant's crank ----------------------------------------------
+    @property
+    def theta(self) -> float:
+        """Output shaft angle, rad (continuous, physical)."""
+        return self._s * self.plant.q
+
+    @theta.setter
+    def theta(self, rad: float) -> None:
+        self.plant.q = rad / self._s
+
+    @property
+    def w(self) -> float:
+        """Output shaft speed, rad/s."""
+        return self._s * self.plant.w
 
     # ----- control-table memory -------------------------------------------------------
     def get(self, name: str) -> int:
@@ -284,8 +309,11 @@ class ServoSim:
 
     # ----- fault injection for tests ----------------------------------------------------
     def set_load(self, load) -> None:
+        """Replace the built-in plant's load callable (tests jam the crank with it)."""
         with self.lock:
-            self.crank.load = load
+            if not hasattr(self.plant, "load"):
+                raise TypeError(f"{type(self.plant).__name__} has no load to replace")
+            self.plant.load = load
 
     # ----- physics ----------------------------------------------------------------------
     def _position_mode(self) -> bool:
@@ -364,27 +392,17 @@ class ServoSim:
         return max(lo, min(hi, V))
 
     def _integrate(self, V: float, dt: float, powered: bool = True) -> None:
-        """Semi-implicit step of J dw/dt = Kt (V - Ke w)/R - load - friction.
+        """One plant step under J dw/dt = Kt (V - Ke w)/R - friction (- the plant's load).
 
-        Unpowered (torque off) the H-bridge is open: no current, no electrical braking.
+        The motor side at the output shaft (drive g V, damping g Ke + viscous, Coulomb
+        friction) is handed to the plant at the crank. Unpowered (torque off) the H-bridge
+        is open: no current, no electrical braking.
         """
-        m, fr, cr = self.motor, self.params.friction, self.crank
-        J = m.J + cr.reflected_inertia()
-        tau_load = cr.shaft_load(self.theta, self.w)
+        m, fr, s = self.motor, self.params.friction, self._s
         g = m.Kt / m.R if powered else 0.0
         if not powered:
             V = m.Ke * self.w  # terminal voltage = back-EMF, I = 0
-        drive = g * V - tau_load  # everything except the speed-proportional terms
-        damp = g * m.Ke + fr.viscous_Nms
-        if self.w == 0.0 and abs(drive) <= fr.coulomb_Nm:
-            w_new = 0.0
-        else:
-            sgn = math.copysign(1.0, self.w if self.w != 0.0 else drive)
-            w_new = (J * self.w + dt * (drive - fr.coulomb_Nm * sgn)) / (J + dt * damp)
-            if self.w != 0.0 and w_new * self.w < 0 and abs(drive) <= fr.coulomb_Nm:
-                w_new = 0.0  # Coulomb friction stops, it does not reverse
-        self.theta += w_new * dt  # symplectic Euler: stable with stiff spring-like loads
-        self.w = w_new
+        self.plant.step(dt, s * (g * V), s * s * (g * m.Ke + fr.viscous_Nms), abs(s) * fr.coulomb_Nm)
         self.V = V
         self.I = m.current(V, self.w)
         self.tau = m.Kt * self.I

@@ -143,9 +143,6 @@ class StepperSim:
         """Reset the simulated AVR (as the reset pin would): the firmware reboots."""
         return self._command("reset")
 
-    def peek(self, addr: int, n: int = 1) -> list[int]:
-        return self._command(f"peek {addr} {n}")["bytes"]
-
     def kill(self) -> None:
         """Kill the harness abruptly (the pty vanishes), for port-loss tests."""
         if self.alive:
@@ -177,10 +174,9 @@ class StepperSim:
                 pass
 
 
-def sim_for_config(config) -> StepperSim:
-    """A harness whose motor model matches a stepper DeviceConfig."""
-    opts = config.options or {}
-    return StepperSim(steps_per_rev=int(opts.get("steps_per_rev", 200)), microsteps=int(opts.get("microsteps", 16)),
-                      ratio=float(config.ratio), direction=int(config.direction), crank_start=float(opts.get("sim_crank_start", 0.25)),
-                      index_width=float(opts.get("sim_index_width", 0.005)),
+def sim_for_config(config, options) -> StepperSim:
+    """A harness whose motor model matches a stepper DeviceConfig and its StepperOptions."""
+    o = options
+    return StepperSim(steps_per_rev=o.steps_per_rev, microsteps=o.microsteps, ratio=float(config.ratio),
+                      direction=int(config.direction), crank_start=o.sim_crank_start, index_width=o.sim_index_width,
                       stderr=None if os.environ.get("MECHHW_SIM_STDERR") else subprocess.DEVNULL)

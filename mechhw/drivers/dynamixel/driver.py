@@ -16,172 +16,30 @@ schedule's acceleration and ``lead`` = half a tick + 10 ms of servo velocity-loo
 (option ``lead_ms``), clamped to ``max_rpm``; the servo's own velocity loop and Profile
 Acceleration (from ``max_accel``) do the rest.
 
-Options (``[options]`` in the device file): ``id`` (1), ``model`` ("XM430-W350"),
-``torque_constant`` A and ``torque_offset`` B with tau_motor = A*I + B (N m/A, N m),
-``phase_gain`` (1/s), ``lead_ms``, ``watchdog_ms`` (200; bus watchdog during motion, 20 ms units),
-``usb_latency_ms`` (USB-serial latency timer, read from sysfs when omitted),
-``timeout_margin_ms`` (3; 20 for ``port = "sim"``), ``retries`` (3; each retry doubles the timeout), ``slow_every`` (10); sim only: ``load``
-(torque.csv or design TOML) and ``sim_overload_s``.
+Options: the ``[options]`` table, parsed once into ``options.DynamixelOptions`` (the
+defaults and units are there). The port goes through ``drivers.transport``: a device
+path, a pty, a pyserial URL (``socket://host:port``), or ``"sim"`` for the bundled
+simulator in-process, which turns the crank plant handed in at open (``plant=``).
 """
 
 from __future__ import annotations
 
 import math
-import os
-import select
 import time
 from typing import Any
 
+from mechhw.drivers import transport
 from mechhw.drivers.base import CrankDriver, DeviceConfig, Telemetry
-from mechhw.drivers.sim import dxl_table as T
+from mechhw.drivers.dynamixel import table as T
+from mechhw.drivers.dynamixel.options import DynamixelOptions, parse_options
+from mechhw.drivers.dynamixel.port import PORT_ERRORS, make_port_handler, usb_latency_ms
+from mechhw.drivers.dynamixel.protocol import ERROR_NAMES, PositionUnwrapper, signed16, signed32
 from mechhw.errors import DeviceError, DeviceFault, DeviceTimeout, InputError, PortLost, require
 
 BLOCK_ADDR = 126  # Present Current/Load (2) + Present Velocity (4) + Present Position (4)
 BLOCK_LEN = 10
 SLOW_ADDR = 70  # Hardware Error Status ... Present Temperature (146)
 SLOW_LEN = 77
-
-_OPTION_TYPES: dict[str, tuple[type, ...]] = {
-    "id": (int,),
-    "model": (str,),
-    "torque_constant": (int, float),
-    "torque_offset": (int, float),
-    "phase_gain": (int, float),
-    "lead_ms": (int, float),
-    "watchdog_ms": (int, float),
-    "usb_latency_ms": (int, float),
-    "timeout_margin_ms": (int, float),
-    "retries": (int,),
-    "slow_every": (int,),
-    "load": (str,),
-    "sim_overload_s": (int, float),
-}
-
-
-def check_options(options: dict, source: str) -> None:
-    """Validate the ``[options]`` table of a dynamixel device file (raises InputError)."""
-    for key, value in options.items():
-        if key not in _OPTION_TYPES:
-            raise InputError(source, f"options.{key}", f"unknown option; known: {', '.join(sorted(_OPTION_TYPES))}")
-        types = _OPTION_TYPES[key]
-        if isinstance(value, bool) or not isinstance(value, types):
-            raise InputError(source, f"options.{key}", f"must be {' or '.join(t.__name__ for t in types)}, got {value!r}")
-    if "id" in options and not 0 <= options["id"] <= 252:
-        raise InputError(source, "options.id", f"Dynamixel ID must be 0..252, got {options['id']}")
-    if "model" in options and options["model"] not in T.MODELS:
-        raise InputError(source, "options.model", f"unknown model {options['model']!r}; known: {', '.join(T.MODELS)}")
-    for key in ("phase_gain", "watchdog_ms", "retries", "slow_every"):
-        if key in options and options[key] < 0:
-            raise InputError(source, f"options.{key}", "must not be negative")
-    if "torque_constant" in options and options["torque_constant"] <= 0:
-        raise InputError(source, "options.torque_constant", "must be > 0 (N m per A)")
-    if "watchdog_ms" in options and options["watchdog_ms"] > 127 * 20:
-        raise InputError(source, "options.watchdog_ms", "at most 2540 ms (Bus Watchdog is 1..127 x 20 ms)")
-
-
-def usb_latency_ms(port: str) -> float | None:
-    """The FTDI latency timer of a /dev/ttyUSB* port from sysfs (ms), or None if unknown."""
-    name = os.path.basename(os.path.realpath(port))
-    path = f"/sys/bus/usb-serial/devices/{name}/latency_timer"
-    try:
-        with open(path) as f:
-            return float(f.read().strip())
-    except (OSError, ValueError):
-        return None
-
-
-def _port_errors() -> tuple[type[BaseException], ...]:
-    import termios
-
-    errs: list = [OSError, termios.error]
-    try:
-        import serial
-
-        errs.append(serial.SerialException)
-    except ImportError:  # pragma: no cover - pyserial comes with dynamixel-sdk
-        pass
-    return tuple(errs)
-
-
-_PORT_ERRORS = _port_errors()
-
-
-def _signed32(v: int) -> int:
-    v &= 0xFFFFFFFF
-    return v - (1 << 32) if v & 0x80000000 else v
-
-
-def _signed16(v: int) -> int:
-    v &= 0xFFFF
-    return v - (1 << 16) if v & 0x8000 else v
-
-
-class PositionUnwrapper:
-    """Continuous output-shaft position (ticks) from the servo's 32-bit counter.
-
-    ``update(raw)`` adds the signed 32-bit difference to the running total. After a
-    REBOOT the counter restarts within one turn: ``rebase(raw)`` keeps the total
-    continuous by taking the difference modulo one turn (the shaft cannot have moved
-    more than half a turn while the servo rebooted).
-    """
-
-    def __init__(self, per_rev: int = 4096):
-        self.per_rev = per_rev
-        self.last: int | None = None
-        self.total = 0
-
-    def update(self, raw: int) -> int:
-        raw = _signed32(raw)
-        if self.last is None:
-            self.total = raw
-        else:
-            self.total += _signed32(raw - self.last)
-        self.last = raw
-        return self.total
-
-    def rebase(self, raw: int) -> int:
-        raw = _signed32(raw)
-        if self.last is None:
-            return self.update(raw)
-        half = self.per_rev // 2
-        d = (raw - self.total + half) % self.per_rev - half
-        self.total += d
-        self.last = raw
-        return self.total
-
-
-def _make_port_handler(sdk, name: str, baud: int, latency_s: float, margin_s: float):
-    """A PortHandler whose packet timeout is computed from the baud rate, not a 34 ms floor.
-
-    Timeout = wire time of the expected reply plus a request allowance
-    (``(n + 20) * 10 / baud``) + 2 × USB latency + margin. ``readPort`` waits on
-    ``select`` instead of busy-polling the SDK's ``timeout=0`` port.
-    """
-
-    class TimedPortHandler(sdk.PortHandler):
-        timeout_scale = 1.0  # raised by the driver while retrying
-
-        def setPacketTimeout(self, packet_length):
-            self.packet_start_time = self.getCurrentTime()
-            t = (packet_length + 20) * 10.0 / self.baudrate + 2 * latency_s + margin_s
-            self.packet_timeout = 1000.0 * t * self.timeout_scale
-
-        def getCurrentTime(self):
-            return time.monotonic() * 1000.0
-
-        def readPort(self, length):
-            data = self.ser.read(length)
-            if data:
-                return data
-            rest = (self.packet_timeout - self.getTimeSinceStart()) / 1000.0
-            if rest > 0:
-                select.select([self.ser.fileno()], [], [], min(rest, 0.005))
-                data = self.ser.read(length)
-            return data
-
-    ph = TimedPortHandler(name)
-    ph.baudrate = baud
-    return ph
 
 
 class DynamixelDriver(CrankDriver):
@@ -190,28 +48,34 @@ class DynamixelDriver(CrankDriver):
     #: sample_lag_s: sampling instant minus the tick's start (s); large when a read was retried
     extra_columns = ("current_A", "voltage_V", "temperature_C", "hw_error", "velocity_cmd_rps", "sample_lag_s")
 
-    check_options = staticmethod(check_options)
+    parse_options = staticmethod(parse_options)
 
-    def __init__(self, config: DeviceConfig):
-        check_options(config.options, config.source)
-        o = config.options
+    def __init__(self, config: DeviceConfig, *, plant=None):
+        """``plant``: what the simulated servo turns (``port = "sim"`` only): a
+        ``sim.plant.CrankPlant`` or a ``load(phase_rev, speed_rps)`` callable, N m at the crank."""
+        o: DynamixelOptions = parse_options(config.options, config.source)
+        sim = transport.is_sim(config.port)
         for key in ("load", "sim_overload_s"):
-            if key in o and config.port != "sim":
+            if getattr(o, key) is not None and not sim:
                 raise InputError(config.source, f"options.{key}", 'only meaningful with port = "sim"')
-        self.dxl_id: int = o.get("id", 1)
-        self.model: T.Model = T.model_by_name(o.get("model", "XM430-W350"))
-        self.torque_constant = float(o.get("torque_constant", 1.8))
-        self.torque_offset = float(o.get("torque_offset", 0.0))
-        self.phase_gain = float(o.get("phase_gain", 15.0))
-        self.lead_s = float(o.get("lead_ms", 0.5e3 / config.telemetry_hz + 10.0)) / 1000.0
+        if plant is not None and not sim:
+            raise InputError(config.source, "port", 'a simulated crank load needs port = "sim"')
+        self.options = o
+        self._plant = plant
+        self.dxl_id: int = o.id
+        self.model: T.Model = T.model_by_name(o.model)
+        self.torque_constant = o.torque_constant
+        self.torque_offset = o.torque_offset
+        self.phase_gain = o.phase_gain
+        self.lead_s = o.lead_s(config.telemetry_hz)
         self._ff_prev: tuple[float, float] | None = None
-        self.watchdog_ms = float(o.get("watchdog_ms", 200.0))
-        self.retries = int(o.get("retries", 3))
-        self.slow_every = max(1, int(o.get("slow_every", 10)))
+        self.watchdog_ms = o.watchdog_ms
+        self.retries = o.retries
+        self.slow_every = max(1, o.slow_every)
         # the bundled simulator answers from a thread of this very process: it competes for
         # the CPU (and the GIL) with the caller, so its replies get a wider margin
-        self._margin_s = float(o.get("timeout_margin_ms", 20.0 if config.port == "sim" else 3.0)) / 1000.0
-        self._latency_opt = o.get("usb_latency_ms")
+        self._margin_s = o.margin_s(sim)
+        self._latency_opt = o.usb_latency_ms
         self.sim = None  # the in-process simulator when port == "sim"
         self.port = None
         self.packet = None
@@ -256,8 +120,6 @@ class DynamixelDriver(CrankDriver):
         if result == sdk.COMM_SUCCESS:
             code = error & 0x7F
             if code:
-                from mechhw.drivers.sim.dxl_protocol import ERROR_NAMES
-
                 raise DeviceError(self.name, f"{what}: servo replied {ERROR_NAMES.get(code, f'error {code}')}")
             if error & 0x80 and not alert_ok:
                 self._raise_hw_error(what)
@@ -283,7 +145,7 @@ class DynamixelDriver(CrankDriver):
         for k in range(attempts):
             try:
                 value, result, error = fn()
-            except _PORT_ERRORS as e:  # the adapter was unplugged or the pty closed
+            except PORT_ERRORS as e:  # the adapter was unplugged or the pty closed
                 raise PortLost(self.name, f"{what}: port {self.port.port_name} lost: {e}") from e
             if result in (sdk.COMM_RX_TIMEOUT, sdk.COMM_RX_CORRUPT) and k + 1 < attempts:
                 self.retry_count += 1
@@ -299,7 +161,7 @@ class DynamixelDriver(CrankDriver):
     def _clear_port(self) -> None:
         try:
             self.port.clearPort()
-        except _PORT_ERRORS as e:
+        except PORT_ERRORS as e:
             raise PortLost(self.name, f"port {self.port.port_name} lost: {e}") from e
 
     def _read_bytes(self, what: str, addr: int, length: int, retry: bool = True) -> bytes:
@@ -355,17 +217,20 @@ class DynamixelDriver(CrankDriver):
         self.stale_replies = 0
         cfg = self.config
         port_name = cfg.port
-        if cfg.port == "sim":
+        if transport.is_sim(cfg.port):
             self.sim = self._start_sim()
             port_name = self.sim.port
             self._latency_s = 0.0
         else:
             lat = self._latency_opt if self._latency_opt is not None else usb_latency_ms(cfg.port)
             self._latency_s = (16.0 if lat is None and "ttyUSB" in cfg.port else (lat or 0.0)) / 1000.0
-        self.port = _make_port_handler(sdk, port_name, cfg.baud, self._latency_s, self._margin_s)
+        self.port = make_port_handler(sdk, port_name, cfg.baud, self._latency_s, self._margin_s, self.name, cfg.source)
         self.packet = sdk.PacketHandler(2.0)
         try:
             ok = self.port.openPort()
+        except PortLost:
+            self._stop_sim()
+            raise
         except Exception as e:
             self._stop_sim()
             raise PortLost(self.name, f"cannot open {port_name}: {e}") from e
@@ -382,16 +247,16 @@ class DynamixelDriver(CrankDriver):
         from mechhw.drivers.sim.dxl_server import start_sim
         from mechhw.drivers.sim.servo import ServoParams
 
-        o = self.config.options
-        load = None
-        if "load" in o:
-            from mechhw.drivers.sim.loads import load_from_file
-
-            load = load_from_file(o["load"], self.config.source)
+        o = self.options
+        plant = self._plant
+        if plant is None and o.load is not None:
+            raise InputError(self.config.source, "options.load",
+                             "a load file is read by `mechhw drive` / `mechhw bench`; a script passes the load "
+                             "itself: open_driver(config, plant=load)")
         params = ServoParams()
-        if "sim_overload_s" in o:
-            params.overload_time_s = float(o["sim_overload_s"])
-        return start_sim(self.model.name, ids=(self.dxl_id,), baud=self.config.baud, load=load,
+        if o.sim_overload_s is not None:
+            params.overload_time_s = o.sim_overload_s
+        return start_sim(self.model.name, ids=(self.dxl_id,), baud=self.config.baud, load=plant,
                          ratio=self.config.ratio, direction=self.config.direction, params=params)
 
     def _setup(self) -> None:
@@ -483,8 +348,8 @@ class DynamixelDriver(CrankDriver):
             self._hw_error = self._read("Hardware Error Status")  # explain it in the telemetry
         elif not alert:
             self._hw_error = 0
-        cur = _signed16(g.getData(self.dxl_id, 126, 2))
-        vel = _signed32(g.getData(self.dxl_id, 128, 4))
+        cur = signed16(g.getData(self.dxl_id, 126, 2))
+        vel = signed32(g.getData(self.dxl_id, 128, 4))
         pos = g.getData(self.dxl_id, 132, 4)
         ticks = self._unwrap.update(pos)
         t = self._t_req + 15 * 10.0 / self.config.baud  # + wire time of the 15-byte request

@@ -4,7 +4,9 @@ Packet: ``FF FF FD 00 | ID | LEN_L LEN_H | INST | params | CRC_L CRC_H`` with
 ``LEN = len(stuffed INST..params) + 2``. Status packets use INST ``0x55`` and put the
 error byte first among the params. Stuffing inserts ``FD`` after every ``FF FF FD``
 inside INST..params; the CRC covers the stuffed bytes. Shared by the simulator, the
-fault injectors and the tests; the driver itself speaks through dynamixel-sdk.
+fault injectors and the tests; the driver itself speaks through dynamixel-sdk and takes
+from here only the error names and the decoding of what it reads (signed items, the
+unwrapped position counter).
 """
 
 from __future__ import annotations
@@ -192,3 +194,47 @@ def u16(v: int) -> bytes:
 
 def u32(v: int) -> bytes:
     return int(v & 0xFFFFFFFF).to_bytes(4, "little")
+
+
+def signed32(v: int) -> int:
+    v &= 0xFFFFFFFF
+    return v - (1 << 32) if v & 0x80000000 else v
+
+
+def signed16(v: int) -> int:
+    v &= 0xFFFF
+    return v - (1 << 16) if v & 0x8000 else v
+
+
+class PositionUnwrapper:
+    """Continuous output-shaft position (ticks) from the servo's 32-bit counter.
+
+    ``update(raw)`` adds the signed 32-bit difference to the running total. After a
+    REBOOT the counter restarts within one turn: ``rebase(raw)`` keeps the total
+    continuous by taking the difference modulo one turn (the shaft cannot have moved
+    more than half a turn while the servo rebooted).
+    """
+
+    def __init__(self, per_rev: int = 4096):
+        self.per_rev = per_rev
+        self.last: int | None = None
+        self.total = 0
+
+    def update(self, raw: int) -> int:
+        raw = signed32(raw)
+        if self.last is None:
+            self.total = raw
+        else:
+            self.total += signed32(raw - self.last)
+        self.last = raw
+        return self.total
+
+    def rebase(self, raw: int) -> int:
+        raw = signed32(raw)
+        if self.last is None:
+            return self.update(raw)
+        half = self.per_rev // 2
+        d = (raw - self.total + half) % self.per_rev - half
+        self.total += d
+        self.last = raw
+        return self.total

@@ -5,6 +5,11 @@ it (constant rpm, a timing profile, or torque-limited); the device streams it an
 log records what the motor did. The result compares the measurement with the
 prediction: phase tracking error, and the torque the simulation predicts at the measured
 motion against the torque the device measured.
+
+This module is where the design meets the drivers: ``open_device`` hands a simulated
+servo its crank load (built here from the design, ``design_load``) and the stepper its
+rest-to-rest move (the design's trapezoid, ``move_profile``), so the drivers never import
+the design.
 """
 
 from __future__ import annotations
@@ -15,18 +20,28 @@ from pathlib import Path
 
 import numpy as np
 
-from mechhw import plots
 from mechhw.design import schedule as sc
 from mechhw.design.solver import Trajectory, simulate
-from mechhw.design.timing import PhaseProfile
-from mechhw.drivers import load_device_config, open_driver
-from mechhw.drivers.base import DeviceConfig
+from mechhw.drivers import open_driver, transport
+from mechhw.drivers.base import CrankDriver, DeviceConfig
+from mechhw.drivers.sim.plant import LoadTorque
 from mechhw.errors import InputError
-from mechhw.files import load_assembly
+from mechhw.files.assembly import load_assembly
+from mechhw.files.device import load_device_config, options_for
+
+from mechhw.design.gears.noncircular import PhaseProfile
+from mechhw.files.profile import load_profile  # the phase-profile CSV reader (alpha1,alpha2 or input,output)
+
+TWO_PI = 2.0 * np.pi
+
+__all__ = ["DriveResult", "design_load", "drive", "load_profile", "motor_limits", "move_profile", "open_device",
+           "plan", "sim_load"]
 
 
 @dataclasses.dataclass
 class DriveResult:
+    """One run: per sample (n,) time s, phases crank rev, speed rev/s, torques N m at the crank."""
+
     device: str
     schedule: sc.Schedule
     time_s: np.ndarray  # (n,) samples of the run
@@ -63,12 +78,12 @@ def motor_limits(cfg: DeviceConfig) -> sc.MotorLimits:
     model's datasheet values (Dynamixel) or are required (stepper: its pull-out torque and
     top speed).
     """
-    o = cfg.options
-    stall, nl, inertia = o.get("stall_torque_Nm"), o.get("no_load_rpm"), o.get("inertia_kgm2")
+    o = options_for(cfg)
+    stall, nl, inertia = o.stall_torque_Nm, o.no_load_rpm, o.inertia_kgm2
     if cfg.kind == "dynamixel":
-        from mechhw.drivers.sim.dxl_table import model_by_name
+        from mechhw.drivers.dynamixel.table import model_by_name
 
-        spec = model_by_name(o.get("model", "XM430-W350")).spec
+        spec = model_by_name(o.model).spec
         stall = spec.stall_torque_Nm if stall is None else stall
         nl = spec.no_load_rpm if nl is None else nl
         inertia = spec.rotor_inertia * spec.gear_ratio**2 if inertia is None else inertia
@@ -78,28 +93,12 @@ def motor_limits(cfg: DeviceConfig) -> sc.MotorLimits:
     r = cfg.ratio  # motor revolutions per crank revolution
     return sc.MotorLimits(stall_torque_Nm=float(stall) * r, no_load_rps=float(nl) / 60.0 / r,
                           max_rps=cfg.max_rpm / 60.0, inertia_kgm2=float(inertia or 0.0) * r * r,
-                          friction_Nm=float(o.get("friction_Nm", 0.0)) * r, max_accel_rps2=cfg.max_accel)
-
-
-def load_profile(path) -> PhaseProfile:
-    """A timing profile CSV with columns ``input,output`` (revolutions in [0, 1])."""
-    path = Path(path)
-    try:
-        rows = list(csv.DictReader(open(path, newline="")))
-    except OSError as e:
-        raise InputError(path, "", f"cannot read: {e.strerror}") from None
-    if not rows or not {"input", "output"} <= set(rows[0]):
-        raise InputError(path, "input,output", "a timing profile needs the columns input,output")
-    try:
-        a = np.array([float(r["input"]) for r in rows])
-        b = np.array([float(r["output"]) for r in rows])
-        return PhaseProfile(a, b)
-    except (ValueError, TypeError) as e:
-        raise InputError(path, "output", str(e)) from None
+                          friction_Nm=float(o.friction_Nm or 0.0) * r, max_accel_rps2=cfg.max_accel)
 
 
 def plan(traj: Trajectory, cfg: DeviceConfig, kind: str, rpm: float | None, cycles: float,
          profile: PhaseProfile | None = None) -> sc.Schedule:
+    """The schedule of a run: ``kind`` constant, timing or torque-limited; ``rpm`` crank."""
     dt = 1.0 / cfg.telemetry_hz / 2
     rpm = rpm if rpm is not None else min(30.0, cfg.max_rpm)
     if rpm > cfg.max_rpm:
@@ -115,6 +114,95 @@ def plan(traj: Trajectory, cfg: DeviceConfig, kind: str, rpm: float | None, cycl
     raise InputError("--schedule", "", f"unknown schedule '{kind}' (constant, timing, torque-limited)")
 
 
+def design_load(traj: Trajectory) -> LoadTorque:
+    """The crank load of a design at steady speed: ``G(phi) + 1/2 M'(phi) w^2`` (N m).
+
+    ``load(phase_rev, speed_rps)``, phase and speed at the crank: the torque that keeps a
+    rigid one-degree-of-freedom mechanism turning at constant speed (``Dynamics1D`` with
+    no acceleration), periodic over the design's cycle.
+    """
+    dyn = sc.Dynamics1D(traj)
+    t = np.concatenate([dyn.t[-1:] - 1.0, dyn.t, dyn.t[:1] + 1.0])
+    g = np.concatenate([dyn.G[-1:], dyn.G, dyn.G[:1]])
+    c = 0.5 * np.concatenate([dyn.dM[-1:], dyn.dM, dyn.dM[:1]])
+    ratio = dyn.ratio
+
+    def load(phase_rev: float, speed_rps: float) -> float:
+        u = (phase_rev / ratio) % 1.0
+        w = TWO_PI * speed_rps
+        return float(np.interp(u, t, g) + np.interp(u, t, c) * w * w)
+
+    return load
+
+
+def read_torque_csv(path) -> LoadTorque:
+    """A speed-independent load from a ``phase,torque_Nm`` CSV (``mechhw simulate``'s torque.csv)."""
+    from mechhw.drivers.sim.motor import load_from_table
+
+    phase, torque = [], []
+    try:
+        with open(path, newline="") as f:
+            rows = csv.DictReader(f)
+            if not rows.fieldnames or "phase" not in rows.fieldnames or "torque_Nm" not in rows.fieldnames:
+                raise InputError(path, "torque_Nm", f"needs columns 'phase' and 'torque_Nm', has {rows.fieldnames}")
+            for k, r in enumerate(rows, start=2):
+                try:
+                    phase.append(float(r["phase"]))
+                    torque.append(float(r["torque_Nm"]))
+                except (TypeError, ValueError):
+                    raise InputError(path, "torque_Nm", f"line {k}: not a number") from None
+        return load_from_table(phase, torque)
+    except OSError as e:
+        raise InputError(path, "", f"cannot read: {e.strerror}") from None
+    except ValueError as e:
+        raise InputError(path, "torque_Nm", str(e)) from None
+
+
+def sim_load(path, source: str = "--load", traj: Trajectory | None = None) -> LoadTorque:
+    """A crank load from a file: a torque CSV, or a design TOML (simulated here)."""
+    p = Path(path)
+    if source not in ("--load", "<load>", "<config>") and not p.is_absolute():
+        cand = Path(source).resolve().parent / p
+        if cand.exists():
+            p = cand
+    if not p.exists():
+        raise InputError(source, "load", f"file not found: {path}")
+    if p.suffix.lower() == ".csv":
+        return read_torque_csv(p)
+    if p.suffix.lower() == ".toml":
+        return design_load(traj if traj is not None else simulate(load_assembly(p), steps=360))
+    raise InputError(source, "load", f"{path}: expected a torque .csv (phase,torque_Nm) or a design .toml")
+
+
+def move_profile(distance_rev: float, v_max_rps: float, accel_rps2: float, dt: float = 0.005):
+    """The design's rest-to-rest trapezoid (``schedule.constant``) over a signed distance.
+
+    Returns ``t (n,) s`` and ``x (n,) rev`` from 0 to ``distance_rev``.
+    """
+    if distance_rev == 0:
+        return np.zeros(1), np.zeros(1)
+    s = sc.constant(v_max_rps * 60.0, abs(distance_rev), accel_rps2, dt)
+    return s.time_s, np.sign(distance_rev) * s.phase
+
+
+def open_device(cfg: DeviceConfig, traj: Trajectory | None = None) -> CrankDriver:
+    """Open the driver of ``cfg`` with what the design gives it.
+
+    A simulated Dynamixel turns ``options.load`` if the device file names one, else the
+    design's own load (``traj``); a stepper gets the design's rest-to-rest move.
+    """
+    kw: dict = {}
+    if cfg.kind == "stepper":
+        kw["move_profile"] = move_profile
+    if cfg.kind == "dynamixel" and transport.is_sim(cfg.port):
+        o = options_for(cfg)
+        if o.load is not None:
+            kw["plant"] = sim_load(o.load, cfg.source)
+        elif traj is not None:
+            kw["plant"] = design_load(traj)
+    return open_driver(cfg, **kw)
+
+
 def drive(design, device, rpm: float | None = None, kind: str = "constant", cycles: float = 1.0,
           log=None, profile=None) -> DriveResult:
     """Simulate ``design`` (an assembly TOML), plan a schedule and run it on ``device``.
@@ -127,12 +215,10 @@ def drive(design, device, rpm: float | None = None, kind: str = "constant", cycl
     traj = simulate(load_assembly(design), steps=360)
     prof = load_profile(profile) if isinstance(profile, (str, Path)) else profile
     schedule = plan(traj, cfg, kind, rpm, cycles, prof)
-    if cfg.port == "sim" and "load" not in cfg.options and cfg.kind == "dynamixel":
-        cfg = dataclasses.replace(cfg, options={**cfg.options, "load": str(design.resolve())})
     log = Path(log) if log else None
     if log:
         log.parent.mkdir(parents=True, exist_ok=True)
-    with open_driver(cfg) as drv:
+    with open_device(cfg, traj) as drv:
         drv.enable()
         samples = drv.run_schedule(schedule, log)
     t = np.array([s[0] for s in samples])
@@ -147,27 +233,3 @@ def drive(design, device, rpm: float | None = None, kind: str = "constant", cycl
     acc = np.interp(t, schedule.time_s, acc_cmd)
     pred = sc.Dynamics1D(traj).torque(meas, vel, acc)
     return DriveResult(cfg.name, schedule, t, cmd, meas, vel, tq, pred, log)
-
-
-def run_plot(res: DriveResult) -> bytes:
-    """PNG: commanded and measured phase (with the error), predicted and measured torque."""
-    fig = plots.figure(figsize=(7, 6), dpi=100)
-    a1, a2 = fig.subplots(2, 1, sharex=True)
-    a1.plot(res.schedule.time_s, res.schedule.phase, "-", color="0.6", lw=3, label="schedule")
-    a1.plot(res.time_s, res.phase_cmd, "--", label="commanded")
-    a1.plot(res.time_s, res.phase_meas, "-", lw=1, label="measured")
-    a1.set_ylabel("crank phase [rev]")
-    ax = a1.twinx()
-    ax.plot(res.time_s, res.phase_error_deg, color="C3", lw=0.8, alpha=0.7)
-    ax.set_ylabel("error [deg]", color="C3")
-    a1.legend(loc="upper left", fontsize=8)
-    a1.set_title(f"{res.device}: {res.schedule.kind} schedule")
-    a2.plot(res.time_s, res.torque_pred, label="predicted (simulation at the measured motion)")
-    if np.isfinite(res.torque_meas).any():
-        a2.plot(res.time_s, res.torque_meas, lw=1, label="measured")
-    a2.set_xlabel("time [s]")
-    a2.set_ylabel("crank torque [N m]")
-    a2.legend(loc="upper left", fontsize=8)
-    for a in (a1, a2):
-        a.grid(alpha=0.3)
-    return plots.png(fig)

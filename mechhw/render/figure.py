@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import io
 
+__all__ = ["figure", "png", "rgba"]
+
 
 def figure(**kw):
     """A new Agg-backed Figure (kwargs as ``matplotlib.figure.Figure``)."""
@@ -21,3 +23,11 @@ def png(fig) -> bytes:
     fig.tight_layout()
     fig.savefig(buf, format="png")
     return buf.getvalue()
+
+
+def rgba(fig):
+    """The figure drawn as an RGBA image (H, W, 4) uint8."""
+    import numpy as np
+
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba()).copy()

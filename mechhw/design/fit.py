@@ -1,0 +1,105 @@
+"""Tracing a mechanism's marker and pairing its curve with a target (paper Sec. 4.2).
+
+Distances of target points to a closed traced curve, and the three correspondences the
+optimizer alternates with: equal arc length (with the best start offset and direction),
+each target point's closest point, and the best common phase shift of a timed target.
+Curves are (n, d) mm sampled at phases k/n of the input; phases are in revolutions.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from mechhw.design.assembly import Assembly
+from mechhw.design.model import compile_assembly
+from mechhw.design.solver import cycle_phases, solve
+
+N_DENSE = 720  # phases of the traced curve for the reported errors
+N_CORR = 240  # phases of the traced curve for the correspondence steps
+
+
+def trace(build: Callable[[np.ndarray], Assembly], p, marker: str = "P", phases=None, steps: int = N_DENSE):
+    """The marker path (T, 3) mm of ``build(p)`` at ``phases`` (default k/steps); AssemblyError
+    if it does not move over them."""
+    model = compile_assembly(build(np.asarray(p, float)))
+    t = cycle_phases(steps) if phases is None else np.asarray(phases, float)
+    order = np.argsort(t, kind="stable")
+    res = solve(model, t[order], check_rank=False)
+    tr = res.member(0)
+    out = np.empty((len(t), 3))
+    out[order] = tr.markers[:, model.marker_names.index(marker)]
+    return out
+
+
+def _segment_projection(curve: np.ndarray, pts: np.ndarray):
+    """Closest points of pts (m, d) on the closed polyline curve (n, d): (distance (m,), segment
+    index (m,), fraction (m,)), all pairs at once."""
+    a = curve
+    e = np.roll(curve, -1, axis=0) - a  # (n, d)
+    ee = np.maximum((e * e).sum(1), 1e-300)
+    w = pts[:, None, :] - a[None]  # (m, n, d)
+    u = np.clip((w * e[None]).sum(-1) / ee[None], 0.0, 1.0)
+    d2 = ((w - u[..., None] * e[None]) ** 2).sum(-1)
+    k = np.argmin(d2, axis=1)
+    rows = np.arange(len(pts))
+    return np.sqrt(d2[rows, k]), k, u[rows, k]
+
+
+def curve_distance(target, curve) -> np.ndarray:
+    """Distance (m,) mm from each target point (m, d) to the closed polyline curve (n, d)."""
+    return _segment_projection(np.asarray(curve, float), np.asarray(target, float))[0]
+
+
+def interp_closed(curve: np.ndarray, phases: np.ndarray) -> np.ndarray:
+    """Points of the closed curve sampled at k/n, at arbitrary phases (...,) (linear)."""
+    n = len(curve)
+    x = np.mod(phases, 1.0) * n
+    k = np.floor(x).astype(int) % n
+    f = (x - np.floor(x))[..., None]
+    return (1 - f) * curve[k] + f * curve[(k + 1) % n]
+
+
+def _arc_fraction(c: np.ndarray) -> np.ndarray:
+    seg = np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
+    return cum / max(seg.sum(), 1e-300)
+
+
+def arc_correspondence(curve: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Phases (m,) pairing target points with the densely traced curve (n, d) at phases k/n:
+    equal arc-length fractions, the best of all n start offsets and both directions."""
+    n = len(curve)
+    s_curve = _arc_fraction(curve)  # increasing in phase
+    tau = _arc_fraction(target)
+    s_ext = np.concatenate([s_curve, [1.0]])
+    ph_ext = np.arange(n + 1) / n
+    best, best_cost = None, np.inf
+    for direction in (1.0, -1.0):
+        arc = np.mod(direction * tau[None, :] + s_curve[:, None], 1.0)  # (n offsets, m)
+        ph = np.interp(arc, s_ext, ph_ext)
+        cost = ((interp_closed(curve, ph) - target[None]) ** 2).sum((1, 2))
+        j = int(np.argmin(cost))
+        if cost[j] < best_cost:
+            best, best_cost = ph[j], cost[j]
+    return best
+
+
+def closest_correspondence(curve: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Phases (m,) of each target point's closest point on the traced curve (n, d) at k/n."""
+    _, k, u = _segment_projection(curve, target)
+    return np.mod((k + u) / len(curve), 1.0)
+
+
+def best_shift(curve: np.ndarray, target: np.ndarray, phases: np.ndarray) -> float:
+    """Phase shift (rev) minimizing sum |curve(phases + shift) - target|^2 over a grid of k/n,
+    refined parabolically."""
+    n = len(curve)
+    sh = np.arange(n) / n
+    cost = ((interp_closed(curve, phases[None, :] + sh[:, None]) - target[None]) ** 2).sum((1, 2))
+    j = int(np.argmin(cost))
+    c0, c1, c2 = cost[j - 1], cost[j], cost[(j + 1) % n]
+    den = c0 - 2 * c1 + c2
+    frac = 0.5 * (c0 - c2) / den if den > 0 else 0.0
+    return float(np.mod(sh[j] + np.clip(frac, -0.5, 0.5) / n, 1.0))

@@ -1,0 +1,331 @@
+"""Collision-free layering of planar assemblies (paper Sec. 6.2).
+
+Two halves:
+
+- :func:`solve` assigns every component a layer index so that colliding components sit in
+  different layers and no component lies between the layers of a pin that passes through
+  it; with the fewest layers (searched upward from a proven lower bound, the largest
+  clique of the "must differ" graph, each smaller count refuted by SAT), and among those
+  the least total pin length ``sum |layer(a) - layer(b)|``, proven optimal by RC2 MaxSAT
+  over a weighted CNF (``method="rc2"``), or by iterated SAT with a totalizer bound
+  (``method="lsu"``, which can stop on a conflict budget and then says ``optimal=False``).
+  Layers are order-encoded: one variable per "layer(i) >= k", so "not equal", "not
+  between" and ``|la - lb|`` are all short clauses.
+- :func:`collision_sets` finds, from a solved trajectory, the pairs whose outlines ever
+  overlap in the motion plane over the cycle and the components each pin passes through;
+  :func:`layer_z` places the layers; :func:`planar_collisions` checks a layered design in
+  3-D at every sampled phase (a non-planar one can still collide).
+
+python-sat and shapely are optional: imported on first use (extra ``build``).
+Lengths mm, phases in revolutions of the input.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from mechhw.errors import MechhwError, require
+
+EXTRA = "build"
+
+
+class LayeringInfeasible(MechhwError):
+    """No layer assignment satisfies the instance, whatever the layer count."""
+
+    exit_code = 3
+
+    def __init__(self, n: int, detail: str = ""):
+        self.n = n
+        super().__init__(f"no collision-free layering exists: unsatisfiable even with one layer per "
+                         f"component ({n}){': ' + detail if detail else ''}")
+
+
+# ----- the abstract instance ------------------------------------------------------------------
+@dataclasses.dataclass
+class Instance:
+    """Components, pairs that may not share a layer, and pins with the components they cross.
+
+    ``collide`` (E, 2) int; ``pin_a``, ``pin_b`` (Q,) int; ``crosses[q]`` the component
+    indices pin q passes through (never its own two).
+    """
+
+    names: list[str]
+    collide: np.ndarray
+    pin_a: np.ndarray
+    pin_b: np.ndarray
+    crosses: list[np.ndarray]
+
+    @classmethod
+    def from_names(cls, names, collide=(), pins=()) -> "Instance":
+        """From names: ``collide`` [(a, b)], ``pins`` [(a, b, [crossed names])]."""
+        ix = {n: i for i, n in enumerate(names)}
+        col = np.array([[ix[a], ix[b]] for a, b in collide], int).reshape(-1, 2)
+        pa = np.array([ix[p[0]] for p in pins], int)
+        pb = np.array([ix[p[1]] for p in pins], int)
+        cr = [np.array([ix[c] for c in p[2]], int) for p in pins]
+        return cls(list(names), col, pa, pb, cr)
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+    def triples(self) -> np.ndarray:
+        """(K, 3) int rows (a, b, c): component c may not lie between a and b."""
+        rows = [(a, b, c) for a, b, cs in zip(self.pin_a, self.pin_b, self.crosses) for c in cs]
+        return np.array(rows, int).reshape(-1, 3)
+
+    def differ_edges(self) -> np.ndarray:
+        """(E', 2) int: every pair forced to different layers (collisions, and a crossed
+        component against both ends of its pin), each once, smaller index first."""
+        t = self.triples()
+        e = np.concatenate([self.collide, t[:, [0, 2]], t[:, [1, 2]]])
+        e = np.sort(e, 1)
+        e = e[e[:, 0] != e[:, 1]]
+        return np.unique(e, axis=0)
+
+
+@dataclasses.dataclass
+class Result:
+    """A layer assignment: ``layers`` (n,) int from 0; ``count`` layers; ``pin_length``."""
+
+    names: list[str]
+    layers: np.ndarray
+    count: int
+    pin_length: int
+    optimal: bool  # count proven minimal and pin length proven minimal at that count
+    seconds: float
+    lower_bound: int  # the clique bound the count search started from
+    method: str
+
+    def as_dict(self) -> dict:
+        return {"layers": {n: int(v) for n, v in zip(self.names, self.layers)}, "count": int(self.count),
+                "pin_length": int(self.pin_length), "optimal": bool(self.optimal),
+                "seconds": round(float(self.seconds), 6)}
+
+
+def check(inst: Instance, layers: np.ndarray) -> list[str]:
+    """Every constraint ``layers`` (n,) breaks, as messages (empty: a valid assignment)."""
+    L = np.asarray(layers, int)
+    bad = [f"{inst.names[a]} and {inst.names[b]} collide but share layer {L[a]}"
+           for a, b in inst.collide if L[a] == L[b]]
+    for a, b, c in inst.triples():
+        lo, hi = min(L[a], L[b]), max(L[a], L[b])
+        if lo <= L[c] <= hi:
+            bad.append(f"{inst.names[c]} (layer {L[c]}) lies between the pin {inst.names[a]}-{inst.names[b]}")
+    return bad
+
+
+def pin_length(inst: Instance, layers: np.ndarray) -> int:
+    """Total pin length ``sum |layer(a) - layer(b)|`` in layer steps."""
+    L = np.asarray(layers, int)
+    return int(np.abs(L[inst.pin_a] - L[inst.pin_b]).sum())
+
+
+# ----- lower bound: largest clique --------------------------------------------------------------
+def max_clique(n: int, edges: np.ndarray) -> list[int]:
+    """A largest clique of the graph on n vertices with ``edges`` (E, 2): Bron-Kerbosch with
+    Tomita pivoting on integer bitsets (exact; fast for the sparse graphs of layering)."""
+    adj = [0] * n
+    for a, b in np.asarray(edges, int).reshape(-1, 2):
+        if a != b:
+            adj[a] |= 1 << int(b)
+            adj[b] |= 1 << int(a)
+    best: list[int] = [0] if n else []
+
+    def bits(x: int):
+        while x:
+            low = x & -x
+            yield low.bit_length() - 1
+            x ^= low
+
+    def expand(r: list[int], p: int, x: int) -> None:
+        nonlocal best
+        if not p and not x:
+            if len(r) > len(best):
+                best = list(r)
+            return
+        if len(r) + bin(p).count("1") <= len(best):
+            return
+        u = max(bits(p | x), key=lambda v: bin(p & adj[v]).count("1"))
+        for v in list(bits(p & ~adj[u])):
+            expand(r + [v], p & adj[v], x & adj[v])
+            p &= ~(1 << v)
+            x |= 1 << v
+
+    expand([], (1 << n) - 1, 0)
+    return best
+
+
+# ----- the order encoding ------------------------------------------------------------------------
+class Encoding:
+    """CNF of "a valid assignment with m layers" in the order encoding.
+
+    Variable 1 is the constant true. ``x[i, k]`` (n, m+1) holds the literal of
+    "layer(i) >= k": column 0 is true (1), column m false (-1). The pin-length soft clauses
+    (two per pin and step k, one broken exactly when the two ends differ at step k, so the
+    broken count is ``sum |la - lb|``) are in ``soft`` (S, 2).
+    """
+
+    def __init__(self, inst: Instance, m: int):
+        n = inst.n
+        self.m = m
+        inner = (2 + np.arange(n * (m - 1))).reshape(n, m - 1) if m > 1 else np.zeros((n, 0), int)
+        self.x = np.concatenate([np.ones((n, 1), int), inner, -np.ones((n, 1), int)], 1)
+        self.top = 1 + n * (m - 1)
+        x = self.x
+        blocks = [np.array([[1]])]
+        if m > 2:  # layer >= k+1 implies layer >= k
+            blocks.append(np.stack([-x[:, 2:m], x[:, 1:m - 1]], -1).reshape(-1, 2))
+        k = np.arange(m)
+        e = inst.collide
+        if len(e):  # not both in layer k: ~(l_i >= k & l_i < k+1 & l_j >= k & l_j < k+1)
+            a, b = e[:, 0, None], e[:, 1, None]
+            blocks.append(np.stack([-x[a, k], x[a, k + 1], -x[b, k], x[b, k + 1]], -1).reshape(-1, 4))
+        t = inst.triples()
+        if len(t):  # d -> c below a and b; ~d -> c above a and b
+            d = self.top + 1 + np.arange(len(t))
+            self.top += len(t)
+            a, b, c = t[:, 0, None], t[:, 1, None], t[:, 2, None]
+            dd = np.broadcast_to(d[:, None], (len(t), m))
+            for cl in ([-dd, -x[c, k], x[a, k + 1]], [-dd, -x[c, k], x[b, k + 1]],
+                       [dd, -x[a, k], x[c, k + 1]], [dd, -x[b, k], x[c, k + 1]]):
+                blocks.append(np.stack(cl, -1).reshape(-1, 3))
+        self.clauses = blocks
+        if m > 1 and len(inst.pin_a):
+            xa, xb = x[inst.pin_a, 1:m], x[inst.pin_b, 1:m]
+            self.soft = np.concatenate([np.stack([-xa, xb], -1).reshape(-1, 2),
+                                        np.stack([xa, -xb], -1).reshape(-1, 2)])
+        else:
+            self.soft = np.zeros((0, 2), int)
+
+    def hard(self) -> list[list[int]]:
+        """The hard clauses as lists of ints (python-sat's input)."""
+        out: list[list[int]] = []
+        for b in self.clauses:
+            out.extend(b.tolist())
+        return out
+
+    def decode(self, model) -> np.ndarray:
+        """Layers (n,) int from a model (list of signed ints, python-sat's form)."""
+        val = np.zeros(self.top + 1, bool)
+        mod = np.asarray(model, int)
+        mod = mod[np.abs(mod) <= self.top]
+        val[np.abs(mod)] = mod > 0
+        inner = self.x[:, 1:self.m]
+        return val[inner].sum(1).astype(int) if inner.size else np.zeros(len(self.x), int)
+
+    def layer_vars(self) -> np.ndarray:
+        """The variables (n*(m-1),) that determine the assignment (for blocking clauses)."""
+        return self.x[:, 1:self.m].ravel()
+
+
+# ----- solving -----------------------------------------------------------------------------------
+SAT_SOLVER = "cadical195"
+
+
+def feasible(inst: Instance, m: int, solver: str = SAT_SOLVER):
+    """Layers (n,) of some valid m-layer assignment, or None when none exists (proven)."""
+    Solver = require("pysat.solvers", EXTRA).Solver
+    enc = Encoding(inst, m)
+    with Solver(name=solver, bootstrap_with=enc.hard()) as s:
+        return enc.decode(s.get_model()) if s.solve() else None
+
+
+def min_count(inst: Instance, lower: int | None = None, solver: str = SAT_SOLVER) -> tuple[int, np.ndarray, int]:
+    """The least feasible layer count, a witness (n,) and the clique bound it started from.
+
+    Counts from the clique bound upward; every smaller count is refuted by SAT. More than
+    n layers never help (any valid assignment keeps its order relations when the used
+    layers are renumbered 0, 1, ...), so UNSAT at n proves the instance infeasible.
+    """
+    n = inst.n
+    if n == 0:
+        return 0, np.zeros(0, int), 0
+    lb = len(max_clique(n, inst.differ_edges())) if lower is None else int(lower)
+    for m in range(max(lb, 1), n + 1):
+        sol = feasible(inst, m, solver)
+        if sol is not None:
+            return m, sol, lb
+    raise LayeringInfeasible(n, "a pin crosses components so that every order puts one between its ends")
+
+
+def min_pin_length_rc2(inst: Instance, m: int) -> tuple[np.ndarray, int]:
+    """Least-pin-length m-layer assignment (n,) and its cost, proven by RC2 MaxSAT."""
+    formula = require("pysat.formula", EXTRA)
+    rc2 = require("pysat.examples.rc2", EXTRA)
+    enc = Encoding(inst, m)
+    w = formula.WCNF()
+    w.extend(enc.hard())
+    for cl in enc.soft.tolist():
+        w.append(cl, weight=1)
+    with rc2.RC2(w, solver="g4", adapt=True, exhaust=True, minz=True) as opt:
+        model = opt.compute()
+        if model is None:
+            raise LayeringInfeasible(inst.n, f"{m} layers")
+        L = enc.decode(model)
+    return L, pin_length(inst, L)
+
+
+def min_pin_length_lsu(inst: Instance, m: int, budget: int | None = None,
+                       solver: str = "glucose4") -> tuple[np.ndarray, int, bool]:
+    """Least-pin-length m-layer assignment by iterated SAT: find one, then demand a smaller
+    total through a totalizer over the "ends differ at step k" literals until UNSAT.
+
+    ``budget``: conflicts per SAT call; when one runs out the best found so far is returned
+    with ``proven=False``. Returns (layers (n,), cost, proven).
+    """
+    Solver = require("pysat.solvers", EXTRA).Solver
+    card = require("pysat.card", EXTRA)
+    enc = Encoding(inst, m)
+    hard = enc.hard()
+    top = enc.top
+    diff = []
+    if len(enc.soft):  # d_s >= "ends differ at this step": d or ~(soft clause)
+        d = top + 1 + np.arange(len(enc.soft))
+        top += len(enc.soft)
+        hard.extend(np.concatenate([enc.soft, d[:, None]], 1).tolist())
+        diff = d.tolist()
+    with Solver(name=solver, bootstrap_with=hard) as s:
+        if not s.solve():
+            raise LayeringInfeasible(inst.n, f"{m} layers")
+        best = enc.decode(s.get_model())
+        cost = pin_length(inst, best)
+        if cost == 0:
+            return best, 0, True
+        tot = card.ITotalizer(lits=diff, ubound=cost, top_id=top)
+        s.append_formula(tot.cnf.clauses)
+        try:
+            while cost > 0:
+                if budget is not None:
+                    s.conf_budget(budget)
+                    ok = s.solve_limited(assumptions=[-tot.rhs[cost - 1]])
+                else:
+                    ok = s.solve(assumptions=[-tot.rhs[cost - 1]])
+                if ok is None:
+                    return best, cost, False
+                if not ok:
+                    break
+                best = enc.decode(s.get_model())
+                cost = pin_length(inst, best)
+        finally:
+            tot.delete()
+    return best, cost, True
+
+
+def solve(inst: Instance, method: str = "rc2", budget: int | None = None, clock=time.perf_counter) -> Result:
+    """Fewest layers, then least total pin length at that count (see the module doc)."""
+    t0 = clock()
+    m, witness, lb = min_count(inst)
+    if m == 0:
+        return Result(inst.names, witness, 0, 0, True, clock() - t0, 0, method)
+    if method == "rc2":
+        L, cost = min_pin_length_rc2(inst, m)
+        proven = True
+    elif method == "lsu":
+        L, cost, proven = min_pin_length_lsu(inst, m, budget)
+    else:
+        raise ValueError(f"unknown method {method!r}: rc2 or lsu")
+    return Result(inst.names, L, m, cost, proven, clock() - t0, lb, method)

@@ -1,0 +1,111 @@
+"""The similarity transform ``x -> scale R x + t`` and the placement of an assembly by one.
+
+One type for every place a curve or a mechanism is moved onto another: curve alignment
+(``curves.align``), database matches (``database.Match``) and the placement variables
+of synthesis. Lengths mm, angles rad.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from mechhw.design.assembly import Assembly, Component
+from mechhw.design.constraints import euler_of
+from mechhw.design.kinds import kind_of
+from mechhw.design.model import euler_matrix
+
+
+@dataclasses.dataclass
+class Similarity:
+    """x -> scale R x + t. R (d, d) proper rotation, t (d,) mm; d = 2 or 3."""
+
+    scale: float
+    R: np.ndarray
+    t: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        return len(self.t)
+
+    @property
+    def angle(self) -> float:
+        """Rotation angle (rad) about z of a 2-D similarity (of R's xy block in 3-D)."""
+        return float(np.arctan2(self.R[1, 0], self.R[0, 0]))
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """Points (..., >= d) -> placed points (..., d); extra coordinates are dropped."""
+        return self.scale * np.asarray(x)[..., : self.dim] @ self.R.T + self.t
+
+    def as_3d(self) -> tuple[float, np.ndarray, np.ndarray]:
+        """(scale, R (3, 3), t (3,)): a 2-D placement is a rotation about z in the z = 0 plane."""
+        if self.dim == 3:
+            return self.scale, self.R, self.t
+        R = np.eye(3)
+        R[:2, :2] = self.R
+        return self.scale, R, np.append(self.t, 0.0)
+
+    @staticmethod
+    def identity(dim: int) -> "Similarity":
+        return Similarity(1.0, np.eye(dim), np.zeros(dim))
+
+    @staticmethod
+    def planar(scale: float, angle: float, t) -> "Similarity":
+        """A 2-D similarity from its scale, rotation angle (rad) and translation (2,)."""
+        c, s = np.cos(angle), np.sin(angle)
+        return Similarity(float(scale), np.array([[c, -s], [s, c]]), np.asarray(t, float).copy())
+
+    def to_vector(self) -> np.ndarray:
+        """(log scale, angle, tx, ty) in 2-D; (log scale, rotation vector (3,), t (3,)) in 3-D."""
+        if self.dim == 2:
+            return np.array([np.log(self.scale), self.angle, *self.t])
+        return np.concatenate([[np.log(self.scale)], Rotation.from_matrix(self.R).as_rotvec(), self.t])
+
+    @staticmethod
+    def from_vector(v: np.ndarray, dim: int) -> "Similarity":
+        """Inverse of :meth:`to_vector`."""
+        v = np.asarray(v, float)
+        if dim == 2:
+            return Similarity.planar(np.exp(v[0]), v[1], v[2:4])
+        return Similarity(float(np.exp(v[0])), Rotation.from_rotvec(v[1:4]).as_matrix(), v[4:7].copy())
+
+
+def rotation_derivatives(v: np.ndarray, dim: int) -> np.ndarray:
+    """dR/d(angle variables) of ``Similarity.from_vector(v)``: (1, 2, 2) in 2-D (closed form),
+    (3, 3, 3) in 3-D (central differences of the rotation matrix only: exact to ~1e-10)."""
+    if dim == 2:
+        c, s = np.cos(v[1]), np.sin(v[1])
+        return np.array([[[-s, -c], [c, -s]]])
+    h = 1e-6
+    out = np.empty((3, 3, 3))
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = h
+        out[k] = (Rotation.from_rotvec(v[1:4] + e).as_matrix() - Rotation.from_rotvec(v[1:4] - e).as_matrix()) / (2 * h)
+    return out
+
+
+def place_assembly(asm: Assembly, sim: Similarity, phase_shift: float = 0.0) -> Assembly:
+    """A copy of ``asm`` moved by the similarity ``sim`` (and driven ``phase_shift`` rev ahead).
+
+    Every component's pose becomes ``R_sim R_c`` at ``scale R_sim position + t``; local
+    points, centres of mass scale by ``scale`` (masses by scale, inertias by scale^3: bars).
+    Local axes and line directions are unchanged (they turn with their components). Driver
+    and Phase offsets absorb the change of each component's phase angle, so the placed
+    assembly's marker at phase t is ``sim.apply(x(t + phase_shift))`` of the original.
+    """
+    s, R, t = sim.as_3d()
+    comps, dalpha = [], {}
+    for c in asm.components:
+        g, b, a = (float(x) for x in euler_of(R @ euler_matrix(*c.euler)))
+        # the phase alpha' of the placed component differs from alpha by a constant, since
+        # R R0 Rz(alpha) = Rx(g) Ry(b) Rz(a0' + alpha - a0) for the same g, b
+        dalpha[c.name] = a - c.euler[2]
+        comps.append(Component(
+            c.name, points={k: s * v for k, v in c.points.items()}, position=s * (R @ c.position) + t,
+            euler=np.array([g, b, a]), mass=c.mass * s, com=None if c.com is None else s * c.com,
+            inertia=None if c.inertia is None else c.inertia * s**3, fixed=c.fixed))
+    conns = [kind_of(conn).rephase(conn, dalpha, phase_shift) for conn in asm.connections]
+    return Assembly(asm.name, comps, conns, [dataclasses.replace(m) for m in asm.markers], gravity=asm.gravity.copy())

@@ -1,0 +1,107 @@
+"""`mechhw synthesize`: a target curve file in; assembly.toml, result.json, match.png out.
+
+The curve is read (CSV or SVG, ``files.target``), matched against the motion database,
+the best matches optimized (``design.synthesis``), and the three files written at once
+(all or nothing).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mechhw.design import mechanisms as mech
+from mechhw.design.synthesis import Candidate, Similarity, SynthesisResult, synthesize
+from mechhw.errors import AssemblyError, InputError
+from mechhw.files import database as dbfile
+from mechhw.files.atomic import write_all
+from mechhw.files.target import load_target
+
+__all__ = ["result_json", "synthesize_file"]
+
+
+def result_json(res: SynthesisResult, target, db, total_seconds: float) -> dict:
+    """The result.json content: best type, parameters, errors (mm), timings (s), alternatives."""
+    span = float(np.max(np.ptp(np.asarray(target.points), axis=0)))
+
+    def entry(c: Candidate) -> dict:
+        mt = mech.get(c.type)
+        r = c.result
+        p = r.params if r else c.match.params
+        sim = r.similarity if r else c.match.similarity
+        e = {"type": c.type, "parameters": mt.as_dict(p), "metric_distance": float(c.match.distance),
+             "database_index": int(c.match.index),
+             "placement": {"scale": float(sim.scale), "angle_deg": float(np.degrees(np.arctan2(sim.R[1, 0], sim.R[0, 0]))),
+                           "translation_mm": [float(v) for v in sim.t]},
+             "seed_rms_mm": c.seed_rms, "seed_max_mm": c.seed_max,
+             "rms_mm": float(c.rms), "max_mm": float(c.max_error),
+             "rms_per_span": float(c.rms / span), "max_per_span": float(c.max_error / span),
+             "optimized": r is not None}
+        if r is not None:
+            e.update(phase_shift_rev=float(r.phase_shift), iterations=r.iterations, evaluations=r.evaluations,
+                     optimize_seconds=float(r.seconds), objective_mm2=float(r.F), objective_start_mm2=float(r.F0))
+        if c.error:
+            e["error"] = c.error
+        return e
+
+    tinfo = {"file": str(target.source), "points": int(len(target.points)), "timing": bool(target.timing),
+             "span_mm": span}
+    if getattr(target, "path", None):
+        tinfo["path"] = target.path
+    return {
+        "format": 1,
+        "kind": "mechhw synthesis result",
+        "units": {"length": "mm", "angle": "rad unless *_deg", "phase": "rev"},
+        "target": tinfo,
+        "errors_are": "distance from each target point to the closed traced curve (720 phases): rms and max",
+        "best": entry(res.best),
+        "timings_s": {"query": res.query_seconds, "optimization": res.optimize_seconds, "total": total_seconds},
+        "alternatives": [entry(c) for c in res.candidates],
+        "database": {"curves": len(db), "types": list(db.types), "radius": float(db.radius)},
+    }
+
+
+def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=None, refine: int | None = None,
+                    time_limit: float = 8.0, method: str = "trf"):
+    """Read the curve file ``path``, query + optimize, write assembly.toml, result.json and
+    match.png into ``out`` (all or nothing). Returns (SynthesisResult, result dict, files)."""
+    from mechhw.design.solver import simulate
+    from mechhw.files.assembly import dump_assembly
+    from mechhw.render.synthesis import match_png
+
+    t0 = time.perf_counter()
+    tgt = load_target(path)
+    if top < 1:
+        raise InputError("<command line>", "--top", f"must be >= 1, got {top}")
+    if not time_limit > 0:
+        raise InputError("<command line>", "--time-limit", f"must be > 0 s, got {time_limit}")
+    if gearbox is not None and not all(np.isfinite(g) and g > 0 for g in gearbox):
+        raise InputError("<command line>", "--gearbox", "W,H must be two positive numbers (mm)")
+    db = dbfile.load_database(db_path) if db_path else dbfile.default_database()
+    if types:
+        try:
+            db.select([mech.ALIASES.get(t, t) for t in types])
+        except KeyError as e:
+            raise InputError("<command line>", "--types", str(e.args[0])) from None
+    res = synthesize(tgt.points, db, types=types, k=top, gearbox=gearbox, timing=tgt.timing, phases=tgt.phases,
+                     refine=refine, time_limit=time_limit, method=method)
+    if not res.candidates:
+        raise InputError(path, "", "no database mechanism fits" + (f" the gear box {gearbox[0]:g} x {gearbox[1]:g} mm"
+                                                                   if gearbox else ""))
+    asm = res.assembly(0)
+    asm.name = f"synthesized_{res.best.type}"
+    total = time.perf_counter() - t0
+    info = result_json(res, tgt, db, total)
+    try:
+        tr = simulate(asm, np.zeros(1))
+    except AssemblyError:  # the picture then shows the curves only
+        tr = None
+    out = Path(out)
+    files = {out / "assembly.toml": dump_assembly(asm).encode(),
+             out / "result.json": (json.dumps(info, indent=1) + "\n").encode(),
+             out / "match.png": match_png(res, tgt.points, asm, tr)}
+    write_all(files)
+    return res, info, list(files)
