@@ -9,7 +9,8 @@ loads nothing heavy:
   (``.marker(name)`` (T, 3) mm, ``.state(component)`` (T, 6) mm / rad);
 - ``solve(model, phases)``: every member of a batched model at ``phases`` (T,) rev;
 - ``mechanisms``: the registry of parameterized mechanism types (``mechanisms.TYPES``,
-  ``mechanisms.get(name)``) and ``simulate_type(name, params=None, steps=360)``;
+  ``mechanisms.get(name)``) and ``simulate_type(name, params=None, steps=100)``: B members
+  of a type (built-in, or defined in a file) from a (B, k) parameter matrix;
 - ``synthesize(target, db=None, ...)``: query the motion database and optimize;
 - ``open_driver(device)``: a ``CrankDriver`` for a device file or config.
 
@@ -62,12 +63,18 @@ def solve(model, phases):
     return _solve(model, phases)
 
 
-def simulate_type(name: str, params=None, steps: int = 360):
-    """Simulate the library mechanism ``name`` with ``params`` (default: the type's default)."""
-    from mechhw.design import mechanisms as _m
+def simulate_type(name, params=None, steps: int = 100):
+    """Simulate B members of a mechanism type at once, with no Assembly per member.
 
-    mt = _m.get(name)
-    return simulate(mt.build(mt.default if params is None else params), steps)
+    ``name``: a built-in type (``mechanisms.get``) or a type file (``*.toml``,
+    docs/mechanism-types.md); ``params`` (B, k) in the type's parameter order, mm and rad
+    (default: the type's default, B = 1). Returns a TypeResult: ``markers`` (B, T, M, 3) mm,
+    ``states`` (B, T, N, 3) (x, y, alpha), ``ok`` (B,); a member that does not assemble is
+    NaN with ``ok`` False, never raised."""
+    from mechhw.files.mechanism_type import find_type
+
+    typ = find_type(name)
+    return typ.simulate(typ.default[None] if params is None else params, steps)
 
 
 def synthesize(target, db=None, **kw):

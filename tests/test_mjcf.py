@@ -50,6 +50,23 @@ def test_mujoco_and_virtual_work_torque_agree(design, rpm):
     assert chk.loop_error_m < 1e-6
 
 
+@pytest.mark.parametrize("design", DESIGNS + ["configs/examples/crank_slider.toml"])
+def test_marker_paths_match_the_solver(design):
+    """MuJoCo's kinematics (its own loop closure) puts each marker where mechhw's solver does."""
+    from mechhw.design.solver import simulate
+
+    asm = load_assembly(ROOT / design)
+    ex = assembly_to_mjcf(asm)
+    w = World(ex.xml, ex.crank_joint)
+    t = np.arange(24) / 24
+    tr = simulate(asm, t)
+    for k, ph in enumerate(t):
+        w.place(2 * np.pi * ph * ex.driver_ratio)
+        for j, name in enumerate(tr.model.marker_names):
+            site = mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_SITE, f"marker_{name}")
+            np.testing.assert_allclose(w.data.site_xpos[site], tr.markers[k, j] * 1e-3, atol=1e-9)
+
+
 def test_weighted_crank_closed_form():
     """tau = m g r cos(theta) + I alpha, m = 1 kg, r = 50 mm, I = m r^2 about the pin."""
     m_, g, r = 1.0, 9.81, 0.05
@@ -83,6 +100,24 @@ def test_crank_slider_exports_with_a_slide_joint():
     assert mujoco.mjtJoint.mjJNT_SLIDE in set(m.jnt_type)
     asm = load_assembly(ROOT / "configs/examples/crank_slider.toml")
     assert torque_check(asm, ex, 30.0, steps=60).ok()
+
+
+def test_a_slider_that_closes_the_loop_gets_a_carriage():
+    """Pins first: the crank-slider's point_on_line becomes a carriage + connect."""
+    from mechhw.design.solver import simulate
+    from mechhw.files.mjcf import MjcfOptions
+
+    asm = load_assembly(ROOT / "configs/examples/crank_slider.toml")
+    ex = assembly_to_mjcf(asm, MjcfOptions(sliders_first=False))
+    assert ex.joints["rod"] == ["rod_hinge"] and ex.floored_mass == ["slider0"]
+    chk = torque_check(asm, ex, 30.0, steps=60)
+    assert chk.max_dev_Nm <= 1e-4 * chk.peak_Nm
+    assert chk.loop_error_m < 5e-5  # measured 20 um: a 1 mg carriage makes a softer constraint
+    w = World(ex.xml, ex.crank_joint)
+    tr = simulate(asm, [0.37])
+    w.place(2 * np.pi * 0.37)
+    site = mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_SITE, f"marker_{tr.model.marker_names[0]}")
+    np.testing.assert_allclose(w.data.site_xpos[site], tr.markers[0, 0] * 1e-3, atol=1e-9)
 
 
 def test_non_circular_gears_are_refused():

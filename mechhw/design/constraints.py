@@ -41,7 +41,8 @@ class _Form:
         for name, kind in KINDS.items():
             if not kind.count(model):
                 continue
-            blk = self.block(kind, model, labels[name])
+            n = kind.count(model)
+            blk = self.block(kind, model, labels.get(name) or [f"{name}#{i}" for i in range(n)])
             self.blocks.append((kind, blk, r0))
             rows.append(blk.rows + r0)
             cols.append(blk.cols)
@@ -72,18 +73,6 @@ def _mid(a: np.ndarray, S: np.ndarray) -> np.ndarray:
     """Per-member parameters (B, k) broadcast against states (B, ..., N, d) -> (B, 1.., k)."""
     extra = S.ndim - 3
     return a.reshape(a.shape[:1] + (1,) * extra + a.shape[1:]) if extra > 0 else a
-
-
-class _Residual:
-    """Poses as complex numbers in component-major arrays (N, B, T) for ``residual_norm``."""
-
-    def __init__(self, model, p, X, Rt, A, theta):
-        self.model, self.p, self.X, self.Rt, self.A, self.theta = model, p, X, Rt, A, theta
-        self.z = (p.points[..., 0] + 1j * p.points[..., 1]).T[:, :, None]  # (P, B, 1)
-
-    def world(self, idx):
-        kc = self.model.point_comp[idx]
-        return self.X[kc] + self.Rt[kc] * self.z[idx]
 
 
 class Planar(_Form):
@@ -119,22 +108,6 @@ class Planar(_Form):
         lx, ly = _mid(p.points[:, idx, 0], S), _mid(p.points[:, idx, 1], S)
         wx, wy = c * lx - s * ly, s * lx + c * ly
         return np.stack([S[..., k, 0] + wx, S[..., k, 1] + wy], -1), np.stack([wx, wy], -1)
-
-    def residual_norm(self, p: Params, S: np.ndarray, theta: np.ndarray, poses=None) -> np.ndarray:
-        """max |C| over rows for states S (B, T, N, 3) at angles theta (B, T, ndrv) -> (B, T).
-
-        The rows of ``evaluate``, broadcast over the phase axis, with poses as complex
-        numbers in component-major arrays (N, B, T): X = x + iy, R = e^{i alpha}, so each
-        row costs a few contiguous array operations. ``poses`` = (X, R, alpha) if known.
-        """
-        if poses is None:
-            St = S.transpose(2, 0, 1, 3)
-            X, A = St[..., 0] + 1j * St[..., 1], St[..., 2]
-            Rt = np.exp(1j * A)
-        else:
-            X, Rt, A = poses
-        rv = _Residual(self.model, p, X, Rt, A, theta)
-        return np.max([kind.planar_residual(rv, blk) for kind, blk, _ in self.blocks], axis=0)
 
     def evaluate(self, p: Params, S: np.ndarray, theta: np.ndarray, jac: bool = True):
         """Residual (B, m) and Jacobian values (B, nnz) at states S (B, N, 3).

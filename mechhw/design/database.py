@@ -375,20 +375,14 @@ def swept_points(assemblies, steps: int = 72) -> np.ndarray:
     """
     from mechhw.design.model import compile_batch
     from mechhw.design.solver import cycle_phases, solve
+    from mechhw.design.sweep import model_points
 
     model = compile_batch(list(assemblies))
     res = solve(model, cycle_phases(steps), check_rank=False)
-    pts = _all_points(model, res.states)  # (B, T, P, 3)
+    pts = model_points(model, res.states)  # (B, T, P, 3); failed members are NaN
     flat = pts[..., :2].reshape(len(pts), -1, 2).copy()
     flat[~res.ok] = np.nan
     return flat
-
-
-def _all_points(model, states: np.ndarray) -> np.ndarray:
-    """World positions (B, T, P, 3) of every referenced point from full states (B, T, N, 6)."""
-    from mechhw.design.sweep import model_points
-
-    return model_points(model, states)
 
 
 # ----- query ----------------------------------------------------------------------------------------------

@@ -15,8 +15,10 @@ constraint rows are laid out. An entry holds, for its kind:
   placement (``placement.place_assembly``).
 
 The closed-form plan (``plan``) reads the index arrays named in each entry's ``model_fields``
-and ``param_fields``. A new kind (a gear pair, a bevel pair) is one new entry here plus its
-dataclass. Lengths mm, angles rad inside, degrees in files.
+and ``param_fields``. A new kind (a gear pair, a bevel pair) is a new entry here, its
+dataclass, and the arrays it names added to ``Model`` and ``Params``; nothing else switches
+on kinds except the plan, which must learn it too. Lengths mm, angles rad inside,
+degrees in files.
 """
 
 from __future__ import annotations
@@ -190,11 +192,6 @@ class PinKind(_TwoPoints):
         # perp(w) = (-wy, wx): d = 0 uses -wy, d = 1 uses wx
         return C, [one, -wa[..., 1], -one, wb[..., 1], one, wa[..., 0], -one, -wb[..., 0]]
 
-    def planar_residual(self, rv, blk):
-        m = rv.model
-        return np.abs(rv.world(m.pin_a) - rv.world(m.pin_b)).max(0)  # >= the max of |dx|, |dy|
-
-    # rows: 6 per pin: point difference (cols T_d, gamma, beta, alpha of a and b), axis difference
     def spatial_block(self, m, labels):
         kc, n = m.point_comp, len(m.pin_a)
         ca, cb = kc[m.pin_a], kc[m.pin_b]
@@ -298,13 +295,6 @@ class PointOnLineKind(_TwoPoints):
         dq = -(Dx * q[..., 0] + Dy * q[..., 1])
         return C, [nx, ny, npa, -nx, -ny, dq - npb]
 
-    def planar_residual(self, rv, blk):
-        m, kc = rv.model, rv.model.point_comp
-        D = rv.Rt[kc[m.pol_b]] * (rv.p.pol_dir[..., 0] + 1j * rv.p.pol_dir[..., 1]).T[:, :, None]
-        q = rv.world(m.pol_a) - rv.world(m.pol_b)
-        return np.abs((np.conj(D) * q).imag).max(0)
-
-    # 3 rows D x q per connection (cols: all 6 of a and of b), then 3 axis rows per lock
     def spatial_block(self, m, labels):
         kc, n = m.point_comp, len(m.pol_a)
         pa, pb = kc[m.pol_a], kc[m.pol_b]
@@ -430,7 +420,7 @@ class PhaseKind(_OneRow):
             try:
                 profile = profile_from_samples(u, v)
             except ValueError as e:
-                r.fail(f"{w}.profile", str(e))
+                r.fail(f"{w}.profile", getattr(e, "message", str(e)))
         conn = Phase(comp_ref(c, "a", f"{w}.a"), comp_ref(c, "b", f"{w}.b"),
                      ratio=r.number(c, "ratio", f"{w}.ratio", 1.0 if profile is not None else None),
                      offset=math.radians(r.number(c, "offset", f"{w}.offset", 0.0)), profile=profile)
@@ -474,12 +464,6 @@ class PhaseKind(_OneRow):
         f, df = gear_phase(m, S[:, m.ph_b, al], p.ph_ratio)
         C = S[:, m.ph_a, al] - p.ph_offset - f
         return C, ([np.ones((ev.B, len(m.ph_a))), -df] if ev.jac else [])
-
-    def planar_residual(self, rv, blk):
-        m, p = rv.model, rv.p
-        f, _ = gear_phase(m, rv.A[m.ph_b], p.ph_ratio.T[:, :, None], axis=0)
-        return np.abs(rv.A[m.ph_a] - p.ph_offset.T[:, :, None] - f).max(0)
-
 
 class FixedKind(_OneRow):
     """Fixed state ``s = s_d``: 6 rows, or 5 with the phase free (a shaft); planar 3 or 2."""
@@ -537,15 +521,6 @@ class FixedKind(_OneRow):
         C = ev.S.reshape(B, -1)[:, blk.data["cols"]] - ev.p.fx_state.reshape(B, -1)[:, blk.data["src"]]
         return C, ([np.ones((B, len(blk.data["cols"])))] if ev.jac else [])
 
-    def planar_residual(self, rv, blk):
-        cols = blk.data["cols"]
-        comp, dim = cols // 3, cols % 3
-        X, A = rv.X, rv.A
-        val = np.where((dim == 0)[:, None, None], X[comp].real, np.where((dim == 1)[:, None, None], X[comp].imag, A[comp]))
-        target = rv.p.fx_state.reshape(rv.p.batch, -1)[:, blk.data["src"]].T[:, :, None]
-        return np.abs(val - target).max(0)
-
-
 class DriverKind(_OneRow):
     """The input driver ``alpha = offset + ratio 2 pi t`` (1 row; dC/dtheta = -1)."""
 
@@ -591,10 +566,6 @@ class DriverKind(_OneRow):
         m = ev.model
         C = ev.S[:, m.drv_comp, ev.alpha] - ev.theta
         return C, ([np.ones((ev.B, len(m.drv_comp)))] if ev.jac else [])
-
-    def planar_residual(self, rv, blk):
-        return np.abs(rv.A[rv.model.drv_comp] - rv.theta.transpose(2, 0, 1)).max(0)
-
 
 PIN, POINT_ON_LINE, PHASE, FIXED, DRIVER = PinKind(), PointOnLineKind(), PhaseKind(), FixedKind(), DriverKind()
 KINDS: dict[str, Kind] = {k.name: k for k in (PIN, POINT_ON_LINE, PHASE, FIXED, DRIVER)}  # row order

@@ -112,8 +112,8 @@ class Model:
 
     def signature(self) -> tuple:
         """What two assemblies must share to be batched together."""
-        arrays = (self.pin_a, self.pin_b, self.pol_a, self.pol_b, self.pol_lock, self.ph_a, self.ph_b,
-                  self.fx_comp, self.fx_free_phase, self.drv_comp, self.marker_point)
+        arrays = [getattr(self, f) for kind in KINDS.values() for f in kind.model_fields
+                  if isinstance(getattr(self, f), np.ndarray)] + [self.marker_point]
         return (tuple(self.comp_names), tuple(self.point_names), tuple(len(a) for a in arrays),
                 b"".join(np.ascontiguousarray(a).tobytes() for a in arrays))
 

@@ -58,6 +58,7 @@ class Plan:
     placed: np.ndarray = None
     profile: np.ndarray = None  # (nph,) bool: phase connections with a profile
     drivers_only: bool = False  # the phase stage is the drivers' angles, in driver order
+    check_profile: np.ndarray = None  # profile phase rows the plan did not construct
     topo: tuple = ()  # the index arrays the compiled loop takes, contiguous int64
 
 
@@ -209,13 +210,49 @@ def _compile(m: Model, plan: Plan, angle: np.ndarray) -> None:
     plan.drivers_only = len(phase_steps) == len(m.drv_comp) and all(
         st.kind == "alpha_driver" and st.args[0] == n and st.comps[0] == plan.angle_comps[n]
         for n, st in enumerate(phase_steps))
+    # rows that hold by construction (the plan placed a body on them) need no check; the
+    # others (redundant pins, the second pin of a body placed from two points, ...) do
+    pin_of = {}
+    for k, (a, b) in enumerate(zip(m.pin_a, m.pin_b)):
+        pin_of.setdefault(frozenset((int(a), int(b))), []).append(k)
+    made_pins, made_pols, made_ph, made_drv, made_fx = set(), set(), set(), set(), {}
+
+    def made(x, y):
+        ks = [k for k in pin_of.get(frozenset((int(x), int(y))), []) if k not in made_pins]
+        if ks:
+            made_pins.add(ks[0])
+
+    for st in plan.steps:
+        k, a = st.kind, st.args
+        if k == "fixed":
+            made_fx[a[0]] = (0, 1, 2)
+        elif k == "pose_fixedpos":
+            made_fx[a[0]] = (0, 1)
+        elif k == "alpha_driver":
+            made_drv.add(a[0])
+        elif k == "alpha_phase":
+            made_ph.add(a[0])
+        elif k == "pose_pin_alpha":
+            made(a[0], a[1])
+        elif k == "pose_two":
+            made(a[0], a[1])
+        elif k == "dyad":
+            made(a[0], a[1]), made(a[2], a[3]), made(a[4], a[5])
+        elif k == "rrp":
+            made(a[0], a[1])
+            made_pols.add(a[3])
     fx_dims = [(0, 1) if free else (0, 1, 2) for free in m.fx_free_phase]
-    fx_comp = [m.fx_comp[i] for i, d in enumerate(fx_dims) for _ in d]
-    fx_dim = [x for d in fx_dims for x in d]
-    fx_src = [6 * i + (5 if x == 2 else x) for i, d in enumerate(fx_dims) for x in d]
-    plan.topo = tuple(np.ascontiguousarray(a, np.int64) for a in (
-        ops, m.point_comp, m.pin_a, m.pin_b, m.pol_a, m.pol_b, m.ph_a, m.ph_b, m.drv_comp,
-        fx_comp, fx_dim, fx_src, m.marker_point)) + (placed, ~plan.profile)
+    fx_rows = [(i, x) for i, d in enumerate(fx_dims) for x in d if x not in made_fx.get(i, ())]
+    pins = [k for k in range(len(m.pin_a)) if k not in made_pins]
+    plan.check_profile = np.array([k for k in range(len(m.ph_a)) if plan.profile[k] and k not in made_ph], np.int64)
+    i64 = lambda xs: np.ascontiguousarray(xs, np.int64)  # noqa: E731
+    plan.topo = (
+        i64(ops), i64(m.point_comp), i64(m.pin_a[pins]), i64(m.pin_b[pins]), i64(m.pol_a), i64(m.pol_b),
+        i64([k for k in range(len(m.pol_a)) if k not in made_pols]), i64(m.ph_a), i64(m.ph_b),
+        i64([k for k in range(len(m.ph_a)) if not plan.profile[k] and k not in made_ph]), i64(m.drv_comp),
+        i64([d for d in range(len(m.drv_comp)) if d not in made_drv]), i64([m.fx_comp[i] for i, _ in fx_rows]),
+        i64([x for _, x in fx_rows]), i64([6 * i + (5 if x == 2 else x) for i, x in fx_rows]),
+        i64(m.marker_point), placed)
 
 
 class PlanRunner:
@@ -301,9 +338,9 @@ class PlanRunner:
              self.angles(p, theta), c(p.ph_ratio, float), c(p.ph_offset, float), c(p.pol_dir, float),
              c(theta, float), c(signs, float), init, S is None, bool(unwrap), bool(residual), nmk,
              out, mk, bad, res)
-        if residual and self.plan.profile.any():
+        if residual and len(self.plan.check_profile):
             A = out[..., -1]
-            for k in np.flatnonzero(self.plan.profile):
+            for k in self.plan.check_profile:
                 f = np.asarray(m.ph_profile[k](A[..., m.ph_b[k]])[0], float)
                 res = np.maximum(res, np.abs(A[..., m.ph_a[k]] - p.ph_offset[:, k, None] - f))
         return PlanResult(out, bad, res if residual else None, mk if markers else None)
@@ -313,8 +350,8 @@ _NO_STATES = np.zeros((1, 1, 1, 3))
 
 
 @njit(cache=True, nogil=True)
-def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, ph_a, ph_b, drv, fx_comp, fx_dim, fx_src, mk_point,
-         placed, linear, points, state0, fx, ang, ph_ratio, ph_off, pol_dir3, theta, signs, init,
+def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, drv_chk, fx_comp, fx_dim,
+         fx_src, mk_point, placed, points, state0, fx, ang, ph_ratio, ph_off, pol_dir3, theta, signs, init,
          from_drawn, unwrap, residual, nmk, out, mk, bad, res):
     """The compiled program: every op for every (member b, phase t), then phases, rows, markers.
 
@@ -334,6 +371,7 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, ph_a, ph_b, drv, fx_comp, fx_dim, 
     prev = np.zeros(N)  # unwrapping: previous relative phase and the turns added so far
     turns = np.zeros(N)
     z = np.empty(points.shape[1], np.complex128)
+    rad = np.zeros((ops.shape[0], 2))
     pol_dir = np.empty(pol_dir3.shape[1], np.complex128)
     ti = init.shape[1]
     two_pi = 2.0 * np.pi
@@ -344,6 +382,12 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, ph_a, ph_b, drv, fx_comp, fx_dim, 
             pol_dir[q] = pol_dir3[b, q, 0] + 1j * pol_dir3[b, q, 1]
         for c in range(N):
             e0[c] = np.cos(state0[b, c, 5]) - 1j * np.sin(state0[b, c, 5])
+        for n in range(ops.shape[0]):  # link lengths of this member: constant over the cycle
+            if ops[n, 0] == _DYAD:
+                rad[n, 0] = _norm(z[ops[n, 7]] - z[ops[n, 3]])
+                rad[n, 1] = _norm(z[ops[n, 8]] - z[ops[n, 5]])
+            elif ops[n, 0] == _RRP:
+                rad[n, 0] = _norm(z[ops[n, 4]] - z[ops[n, 2]])
         for t in range(T):
             if t == 0 or (ti > 1 and not from_drawn):
                 for c in range(N):
@@ -386,8 +430,7 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, ph_a, ph_b, drv, fx_comp, fx_dim, 
                     i, j, ai, pa, bj, pb, ci, cj = ops[n, 1], ops[n, 2], ops[n, 3], ops[n, 4], ops[n, 5], ops[n, 6], ops[n, 7], ops[n, 8]
                     PA = X[kc[pa]] + R[kc[pa]] * z[pa]
                     PB = X[kc[pb]] + R[kc[pb]] * z[pb]
-                    r1 = _norm(z[ci] - z[ai])
-                    r2 = _norm(z[cj] - z[bj])
+                    r1, r2 = rad[n, 0], rad[n, 1]
                     dv = PB - PA
                     d2 = dv.real * dv.real + dv.imag * dv.imag
                     d = np.sqrt(d2)
@@ -398,15 +441,15 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, ph_a, ph_b, drv, fx_comp, fx_dim, 
                         lock = True
                     h = np.sqrt(h2) if h2 > 0 else 0.0
                     PC = PA + dv * ((a + 1j * signs[b, ops[n, 9]] * h) * (1.0 / dd))
-                    _place(X, R, i, z[ai], PA, z[ci], PC)
-                    _place(X, R, j, z[bj], PB, z[cj], PC)
+                    _place_r(X, R, i, z[ai], PA, z[ci], PC, r1)
+                    _place_r(X, R, j, z[bj], PB, z[cj], PC, r2)
                 elif k == _RRP:
                     i, ai, pa, x, kk = ops[n, 1], ops[n, 2], ops[n, 3], ops[n, 4], ops[n, 5]
                     PA = X[kc[pa]] + R[kc[pa]] * z[pa]
                     lb = pol_b[kk]
                     L = X[kc[lb]] + R[kc[lb]] * z[lb]
                     D = R[kc[lb]] * pol_dir[kk]
-                    r0 = _norm(z[x] - z[ai])
+                    r0 = rad[n, 0]
                     w = L - PA
                     bb = (D * np.conj(w)).real
                     disc = bb * bb - (w.real * w.real + w.imag * w.imag - r0 * r0)
@@ -414,7 +457,11 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, ph_a, ph_b, drv, fx_comp, fx_dim, 
                         lock = True
                     u = -bb + signs[b, ops[n, 6]] * np.sqrt(disc if disc > 0 else 0.0)
                     C = L + u * D
-                    _place(X, R, i, z[ai], PA, z[x], C)
+                    _place_r(X, R, i, z[ai], PA, z[x], C, r0)
+            for c in range(N):  # a degenerate step (coincident points) leaves NaN: a failure too
+                nan = X[c].real + X[c].imag + R[c].real + R[c].imag
+                if nan != nan:
+                    lock = True
             # phases of bodies placed from points: relative to the drawn phase, unwrapped
             for c in range(N):
                 if placed[c]:
@@ -444,19 +491,21 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, ph_a, ph_b, drv, fx_comp, fx_dim, 
                     u, v = pin_a[q], pin_b[q]
                     e = X[kc[u]] + R[kc[u]] * z[u] - X[kc[v]] - R[kc[v]] * z[v]
                     worst = _worse(_worse(worst, abs(e.real)), abs(e.imag))
-                for q in range(pol_a.shape[0]):
+                for i in range(pol_chk.shape[0]):
+                    q = pol_chk[i]
                     u, v = pol_a[q], pol_b[q]
                     D = R[kc[v]] * pol_dir[q]
                     w = X[kc[u]] + R[kc[u]] * z[u] - X[kc[v]] - R[kc[v]] * z[v]
                     worst = _worse(worst, abs((np.conj(D) * w).imag))
-                for q in range(ph_a.shape[0]):
-                    if linear[q]:
-                        worst = _worse(worst, abs(A[ph_a[q]] - ph_off[b, q] - ph_ratio[b, q] * A[ph_b[q]]))
+                for i in range(ph_chk.shape[0]):
+                    q = ph_chk[i]
+                    worst = _worse(worst, abs(A[ph_a[q]] - ph_off[b, q] - ph_ratio[b, q] * A[ph_b[q]]))
                 for q in range(fx_comp.shape[0]):
                     c, dm = fx_comp[q], fx_dim[q]
                     val = X[c].real if dm == 0 else (X[c].imag if dm == 1 else A[c])
                     worst = _worse(worst, abs(val - fx[b, fx_src[q] // 6, fx_src[q] % 6]))
-                for q in range(drv.shape[0]):
+                for i in range(drv_chk.shape[0]):
+                    q = drv_chk[i]
                     worst = _worse(worst, abs(A[drv[q]] - theta[b, t, q]))
                 res[b, t] = worst
             for q in range(nmk):
@@ -474,6 +523,14 @@ def _place(X, R, c, z1, P1, z2, P2):
     r = r * (1.0 / np.sqrt(r.real * r.real + r.imag * r.imag))
     R[c] = r
     X[c] = P1 - r * z1
+
+
+@njit(cache=True, inline="always")
+def _place_r(X, R, c, z1, P1, z2, P2, r):
+    """``_place`` where |z2 - z1| = |P2 - P1| = r is known (a dyad link): no square root."""
+    q = (P2 - P1) * np.conj(z2 - z1) * (1.0 / (r * r))
+    R[c] = q
+    X[c] = P1 - q * z1
 
 
 @njit(cache=True, inline="always")

@@ -3,7 +3,8 @@
 C(p, s_t(p)) = 0 for every phase t, so ds_t/dp = -(dC/ds)^+ dC/dp. dC/ds is analytic
 (``constraints``); dC/dp comes from central differences of the constraints only, at the
 same states, for assemblies rebuilt with perturbed parameters: no re-solve. The
-pseudo-inverse (J^T J)^-1 J^T handles the redundant rows of planar linkages in 3-D.
+pseudo-inverse is applied as a least-squares solve by reduced QR of the column-equilibrated
+J (``solver.lstsq_step``), which handles the redundant rows of planar linkages in 3-D.
 
 Phase sensitivities ds/dt use the same machinery with dC/dt = -2 pi ratio on the
 driver rows.

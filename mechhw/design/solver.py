@@ -3,10 +3,11 @@
 Per phase step the solver minimizes 1/2 C^T C (Eq. 1). Planar assemblies go through a
 compiled closed-form plan (``plan``) wherever the topology allows; the rest is solved by
 Gauss-Newton with analytic dC/ds, warm-started by a secant predictor from the previous
-step, with step halving when a step does not converge or jumps. Redundant but
-consistent rows (every planar linkage written in 3-D) are fine: the normal equations
-use J^T J, which keeps full rank as long as J has full column rank (the pseudo-inverse
-of the paper).
+step, with step halving when a step does not converge or jumps. Each step is the
+least-squares solution of J dx = -C by a reduced QR of the column-equilibrated J
+(``lstsq_step``; no normal equations, so the accuracy follows cond(J), not its square).
+Redundant but consistent rows (every planar linkage written in 3-D) are fine as long as
+J has full column rank: the step is then the paper's pseudo-inverse step.
 
 The drawn pose selects the assembly branch; phase 0 is reached from it by continuation;
 a branch jump is never accepted silently. Diagnoses are typed errors:
@@ -45,10 +46,18 @@ class Trajectory:
     chart: np.ndarray | None = None  # (T, N, 3, 3) their gimbal-free charts (spatial models)
 
     def marker(self, name: str) -> np.ndarray:
-        return self.markers[:, self.model.marker_names.index(name)]
+        """World positions (T, 3) mm of marker ``name`` at every phase."""
+        names = self.model.marker_names
+        if name not in names:
+            raise KeyError(f"no marker {name!r} (markers: {', '.join(names) or 'none'})")
+        return self.markers[:, names.index(name)]
 
     def state(self, component: str) -> np.ndarray:
-        return self.states[:, self.model.comp_names.index(component)]
+        """States (T, 6) = (x, y, z mm, gamma, beta, alpha rad) of ``component``; R = Rx Ry Rz."""
+        names = self.model.comp_names
+        if component not in names:
+            raise KeyError(f"no component {component!r} (components: {', '.join(names)})")
+        return self.states[:, names.index(component)]
 
 
 @dataclasses.dataclass

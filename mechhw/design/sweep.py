@@ -80,7 +80,7 @@ def outline_local(points: np.ndarray) -> np.ndarray:
     Counter-clockwise, no repeated first vertex; collinear points give their two ends, one
     point gives itself, none gives (0, 2).
     """
-    xy = np.unique(np.round(np.asarray(points, float)[:, :2], 12), axis=0)  # sorted by x, then y
+    xy = np.unique(np.asarray(points, float)[:, :2], axis=0)  # sorted by x, then y
     if len(xy) < 3:
         return xy
 

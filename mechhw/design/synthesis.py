@@ -15,16 +15,19 @@ assembly for output files is :func:`place_assembly`.
 
 Gradient (Eq. 3): ``dF/dp = 1/m sum_j (scale R (dx/dp + dx/ds ds/dp))^T r_j`` with ds/dp by
 the implicit function theorem (``sensitivity.sensitivities``, Eq. 4), and the closed-form
-derivatives of the placement. Minimized with scipy's L-BFGS-B (the BFGS quasi-Newton of the
-paper, with the type's bounds) on variables scaled to comparable ranges.
+derivatives of the placement. Two minimizers on variables scaled to comparable ranges, both
+within the type's bounds: ``method="lbfgsb"`` (:func:`optimize`'s default) runs scipy's
+L-BFGS-B, the BFGS quasi-Newton of the paper, on F and this gradient; ``method="trf"``
+(:func:`synthesize`'s default) runs scipy's bounded trust-region Gauss-Newton
+(``least_squares``) on the residuals of Eq. 2 with the same IFT Jacobians.
 
-Correspondence. With timing (``timing=True``) target point j belongs to phase ``t_j + shift``:
-the phase shift (the mechanism's start angle is arbitrary) is re-chosen between L-BFGS-B
-runs by a search over the densely traced curve. Without timing the phases are unknowns too:
-the first correspondence is arc-length with the best start offset (and direction), later ones
-are each target point's closest point on the traced curve; L-BFGS-B runs with the
-correspondence fixed, alternating until F stops decreasing. Both steps never increase F, so
-the alternation is monotone.
+Correspondence (``fit``). With timing (``timing=True``) target point j belongs to phase
+``t_j + shift``, the shift (the mechanism's start angle is arbitrary) one more variable,
+re-chosen between runs by a search over the densely traced curve. Without timing each
+target point's phase is a variable: the first run starts from the arc-length
+correspondence with the best start offset (and direction), later runs from each target
+point's closest point on the traced curve, alternating until F stops decreasing. A
+re-pairing is kept only where it lowers F, so F never increases from run to run.
 
 Units: mm, rad, phases in revolutions of the input.
 """
@@ -234,7 +237,7 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
     (default j/m) up to a common shift; otherwise the correspondence is optimized too.
     similarity: initial placement (default identity); transform=False keeps it fixed.
     feasible(p) -> reason or None rejects parameters before solving (e.g. a type's check).
-    outer: L-BFGS-B runs (``maxiter`` iterations each) alternating with re-pairing;
+    outer: minimizer runs (``maxiter`` iterations each; residual evaluations for trf) alternating with re-pairing;
     time_limit (s): stop early (the best point so far is returned). method: ``"lbfgsb"``
     (the paper's quasi-Newton on F and its gradient, Eq. 3) or ``"trf"`` (scipy's bounded
     trust-region Gauss-Newton on the residuals of Eq. 2, with the same IFT Jacobians).

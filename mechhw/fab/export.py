@@ -32,21 +32,28 @@ def file_stem(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_") or "part"
 
 
-def stl_bytes(part: Part) -> bytes:
-    """Binary STL of a part in its print frame; FabricationError if the mesh is not watertight."""
-    mesh = to_trimesh(part.solid)
+def stl_bytes(part: Part, mesh=None) -> bytes:
+    """Binary STL of a part in its print frame; FabricationError if the mesh is not watertight.
+
+    mesh: the part's trimesh if already made (``to_trimesh(part.solid)``).
+    """
+    mesh = to_trimesh(part.solid) if mesh is None else mesh
     if not mesh.is_watertight or not mesh.volume > 0:
         raise FabricationError(f"part '{part.name}' is not a watertight solid (volume {mesh.volume:.3g} mm^3)")
     return mesh.export(file_type="stl")
 
 
-def threemf_bytes(parts: PartSet, place: np.ndarray) -> bytes:
-    """A 3MF of every part at the placements ``place`` (P, 4, 4) mm, one object per part name."""
+def threemf_bytes(parts: PartSet, place: np.ndarray, meshes=None) -> bytes:
+    """A 3MF of every part at the placements ``place`` (P, 4, 4) mm, one object per part name.
+
+    meshes: the parts' trimeshes in order, if already made.
+    """
     trimesh = require("trimesh", "fab")
     require("lxml", "fab")  # trimesh's 3MF writer needs it
     scene = trimesh.Scene()
-    for part, M in zip(parts.parts, place):
-        scene.add_geometry(to_trimesh(part.solid), node_name=part.name, geom_name=part.name, transform=M)
+    meshes = [to_trimesh(p.solid) for p in parts.parts] if meshes is None else meshes
+    for part, mesh, M in zip(parts.parts, meshes, place):
+        scene.add_geometry(mesh, node_name=part.name, geom_name=part.name, transform=M)
     return scene.export(file_type="3mf")
 
 
@@ -65,9 +72,10 @@ def fabrication_files(parts: PartSet, comp_names: list[str], phases: np.ndarray,
     stems = [file_stem(p.name) for p in parts.parts]
     if len(set(stems)) != len(stems):
         raise FabricationError("two parts map to the same STL file name; rename a component")
-    for part, stem in zip(parts.parts, stems):
-        files[out / "parts" / f"{stem}.stl"] = stl_bytes(part)
-    files[out / "assembly.3mf"] = threemf_bytes(parts, place[0])
+    meshes = [to_trimesh(p.solid) for p in parts.parts]
+    for part, mesh, stem in zip(parts.parts, meshes, stems):
+        files[out / "parts" / f"{stem}.stl"] = stl_bytes(part, mesh)
+    files[out / "assembly.3mf"] = threemf_bytes(parts, place[0], meshes)
     files[out / "motion.csv"] = motion_csv(parts, phases, place).encode()
     files[out / "layers.svg"] = layers_svg(parts, place[0]).encode()
     files[out / "layers.dxf"] = layers_dxf(parts, place[0]).encode()

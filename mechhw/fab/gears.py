@@ -20,7 +20,8 @@ def gear_solid(outline, thickness: float, profile: PrintProfile, bore_radius: fl
     return solids.gear(outline, thickness, profile, bore_radius, holes)
 
 
-def spur_outline(module: float, teeth: int, profile: PrintProfile, phase: float = 0.0, shift: float = 0.0) -> np.ndarray:
+def spur_outline(module: float, teeth: int, profile: PrintProfile, phase: float = 0.0,
+                 shift: float = 0.0) -> np.ndarray:
     """Involute spur gear outline (k, 2) mm centred on (0, 0), a tooth on angle ``phase`` (rad).
 
     Backlash and tip clearance come from the profile; a module below ``min_module`` is a

@@ -52,13 +52,14 @@ def motion_csv(parts: PartSet, phases: np.ndarray, place: np.ndarray) -> str:
     phases: (T,) input revolutions; place: (T, P, 4, 4) from ``placements``.
     """
     T, P = place.shape[:2]
-    names = parts.names()
-    flat = place[:, :, :3, :].reshape(T, P, 12)
+    names = np.array(parts.names(), dtype=object)
+    flat = place[:, :, :3, :].reshape(T * P, 12)
+    ph = np.repeat(np.asarray(phases, float), P)
     buf = io.StringIO()
     buf.write(",".join(MOTION_COLUMNS) + "\n")
-    for t in range(T):
-        for k in range(P):
-            buf.write(f"{phases[t]:.6f},{names[k]}," + ",".join(f"{v:.6f}" for v in flat[t, k]) + "\n")
+    row = "%.6f,%s," + ",".join(["%.6f"] * 12) + "\n"
+    for t, name, m in zip(ph, np.tile(names, T), flat.tolist()):
+        buf.write(row % (t, name, *m))
     return buf.getvalue()
 
 

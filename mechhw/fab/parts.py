@@ -121,7 +121,8 @@ def layer_stack(layers: dict[str, int], thickness: dict[str, float], gap: float)
     for name, k in layers.items():
         t[k] = max(t[k], thickness[name])
     if np.any(t <= 0):
-        raise FabricationError(f"layer(s) {np.flatnonzero(t <= 0).tolist()} hold no component: number layers from 0 without gaps")
+        empty = np.flatnonzero(t <= 0).tolist()
+        raise FabricationError(f"layer(s) {empty} hold no component: number the layers from 0 without gaps")
     bottom = np.concatenate([[0.0], np.cumsum(t + gap)[:-1]])
     return bottom, t
 
@@ -241,7 +242,7 @@ def build_parts(assembly: Assembly, layers: dict[str, int], profile: PrintProfil
         length = z_hi[upper] - z_lo[lower] + 2 * ac + hh
         z0 = z_lo[lower] - ac - hh
         parts.append(Part(f"pin:{label}", "pin", solids.pin(length, profile), carrier,
-                          translation(xy[0], xy[1], z0), None, None, length + 2 * hh))
+                          translation(xy[0], xy[1], z0), None, None, length + hh))
         parts.append(Part(f"cap:{label}", "cap", solids.cap(profile), carrier,
                           translation(xy[0], xy[1], z_hi[upper] + ac), None, None, hh))
     for xy, members, _ in shafts:

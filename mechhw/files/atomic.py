@@ -8,6 +8,7 @@ they did not exist before), so a failed job never leaves a mix of old and new ou
 
 from __future__ import annotations
 
+import errno
 import os
 from pathlib import Path
 
@@ -30,6 +31,8 @@ def write_all(files: dict) -> list[Path]:
     done: list[tuple[Path, Path | None]] = []  # (target, backup or None if it did not exist)
     try:
         for path, data in items:
+            if path.is_dir():
+                raise IsADirectoryError(errno.EISDIR, "is a directory, not a file", str(path))
             for d in reversed(path.parents):
                 if not d.exists():
                     d.mkdir()

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import io
 import os
+import zipfile
+import zlib
 from importlib import resources
 from pathlib import Path
 
@@ -62,53 +64,61 @@ def load_database(path) -> MotionDatabase:
     """Read a database NPZ written by :func:`save_database`; InputError naming the key."""
     try:
         z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise InputError(path, "", f"cannot read a motion database: {e}") from None
     if not isinstance(z, np.lib.npyio.NpzFile):
         raise InputError(path, "", "not an NPZ archive (a single .npy array)")
-    with z:
-        keys = set(z.files)
-        missing = [k for k in _NEED if k not in keys]
-        if missing:
-            raise InputError(path, ", ".join(missing), "missing in the motion database")
-        try:
-            fmt = int(z["format"])
-        except (ValueError, TypeError):
-            raise InputError(path, "format", "expected an integer") from None
-        if fmt != FORMAT:
-            raise InputError(path, "format", f"expected {FORMAT}, got {fmt}")
-        types = tuple(str(t) for t in np.atleast_1d(z["types"]))
-        ti = _array(z, path, "type_index", 1, int)
-        params = _array(z, path, "params", 2)
-        curves = _array(z, path, "curves", 3)
-        anchors = _array(z, path, "anchors", 2)
-        weights = _array(z, path, "weights", 1)
-        B = len(ti)
-        for key, a in (("params", params), ("curves", curves), ("anchors", anchors)):
-            if len(a) != B:
-                raise InputError(path, key, f"{len(a)} rows for {B} entries of type_index")
-        if curves.shape[2] != 2 or anchors.shape[1] != 2:
-            raise InputError(path, "curves" if curves.shape[2] != 2 else "anchors", "expected 2-d points (x, y)")
-        if B and (ti.min() < 0 or ti.max() >= len(types)):
-            raise InputError(path, "type_index", f"indices must be in 0 .. {len(types) - 1}")
-        if not (np.isfinite(curves).all() and np.isfinite(anchors).all()):
-            raise InputError(path, "curves", "non-finite values")
-        if weights.shape != (len(cv.FEATURE_NAMES) + len(cv.INDICATOR_NAMES),) or (weights < 0).any():
-            raise InputError(path, "weights", "expected the 8 metric weights >= 0")
-        radius = float(z["radius"])
-        if not radius > 0:
-            raise InputError(path, "radius", f"must be > 0, got {radius}")
-        stats = {t: {k: (bool(z["stat_" + k][i]) if k == "saturated" else
-                         float(z["stat_" + k][i]) if k == "seconds" else int(z["stat_" + k][i]))
-                     for k in _STAT_KEYS if "stat_" + k in keys} for i, t in enumerate(types)}
-        try:
-            desc = cv.Descriptors.from_arrays(z, "desc_") if "desc_features" in keys else None
-            shape = cv.Descriptors.from_arrays(z, "shape_") if "shape_features" in keys else None
-        except KeyError as e:
-            raise InputError(path, str(e.args[0]), "missing in the motion database") from None
-        return MotionDatabase(types, ti, params, curves, anchors, weights, radius,
-                              int(z["metric_version"]) if "metric_version" in keys else 1,
-                              int(z["seed"]) if "seed" in keys else 0, stats, desc, shape)
+    try:
+        with z:
+            return _from_npz(z, path)
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:  # a damaged member
+        raise InputError(path, "", f"cannot read a motion database: {e}") from None
+
+
+def _from_npz(z, path) -> MotionDatabase:
+    """The MotionDatabase of an open NPZ archive, every key checked."""
+    keys = set(z.files)
+    missing = [k for k in _NEED if k not in keys]
+    if missing:
+        raise InputError(path, ", ".join(missing), "missing in the motion database")
+    try:
+        fmt = int(z["format"])
+    except (ValueError, TypeError):
+        raise InputError(path, "format", "expected an integer") from None
+    if fmt != FORMAT:
+        raise InputError(path, "format", f"expected {FORMAT}, got {fmt}")
+    types = tuple(str(t) for t in np.atleast_1d(z["types"]))
+    ti = _array(z, path, "type_index", 1, int)
+    params = _array(z, path, "params", 2)
+    curves = _array(z, path, "curves", 3)
+    anchors = _array(z, path, "anchors", 2)
+    weights = _array(z, path, "weights", 1)
+    B = len(ti)
+    for key, a in (("params", params), ("curves", curves), ("anchors", anchors)):
+        if len(a) != B:
+            raise InputError(path, key, f"{len(a)} rows for {B} entries of type_index")
+    if curves.shape[2] != 2 or anchors.shape[1] != 2:
+        raise InputError(path, "curves" if curves.shape[2] != 2 else "anchors", "expected 2-d points (x, y)")
+    if B and (ti.min() < 0 or ti.max() >= len(types)):
+        raise InputError(path, "type_index", f"indices must be in 0 .. {len(types) - 1}")
+    if not (np.isfinite(curves).all() and np.isfinite(anchors).all()):
+        raise InputError(path, "curves", "non-finite values")
+    if weights.shape != (len(cv.FEATURE_NAMES) + len(cv.INDICATOR_NAMES),) or (weights < 0).any():
+        raise InputError(path, "weights", "expected the 8 metric weights >= 0")
+    radius = float(z["radius"])
+    if not radius > 0:
+        raise InputError(path, "radius", f"must be > 0, got {radius}")
+    stats = {t: {k: (bool(z["stat_" + k][i]) if k == "saturated" else
+                     float(z["stat_" + k][i]) if k == "seconds" else int(z["stat_" + k][i]))
+                 for k in _STAT_KEYS if "stat_" + k in keys} for i, t in enumerate(types)}
+    try:
+        desc = cv.Descriptors.from_arrays(z, "desc_") if "desc_features" in keys else None
+        shape = cv.Descriptors.from_arrays(z, "shape_") if "shape_features" in keys else None
+    except KeyError as e:
+        raise InputError(path, str(e.args[0]), "missing in the motion database") from None
+    return MotionDatabase(types, ti, params, curves, anchors, weights, radius,
+                          int(z["metric_version"]) if "metric_version" in keys else 1,
+                          int(z["seed"]) if "seed" in keys else 0, stats, desc, shape)
 
 
 def cache_path() -> Path:

@@ -14,7 +14,9 @@ Structure:
   point; two pins between the same pair weld it (no joint); two point-on-line connections
   between the same pair (or one with ``lock_rotation``) make a slide only;
 * every pin left out of the tree closes a loop: one ``<connect>`` at the pin point for a
-  planar assembly, two (at the point and 10 mm along the axis) otherwise;
+  planar assembly, two (at the point and 10 mm along the axis) otherwise; a point_on_line
+  left out gets a massless carriage sliding on its line, joined to the point by a
+  ``<connect>`` (a ``<weld>`` with ``lock_rotation``);
 * every ``phase`` connection is ``<joint joint1 joint2 polycoef="0 ratio 0 0 0">`` between
   the two gears' hinges (both must turn about their own z relative to the world);
 * the driver's hinge is the crank joint, with a ``<motor>`` on it, its axis turned so that
@@ -52,6 +54,7 @@ class MjcfOptions:
     min_mass: float = 1e-6  # kg, given to massless moving bodies (MuJoCo needs mass > 0)
     min_inertia: float = 1e-12  # kg m^2, floor of each principal moment
     axis_offset_mm: float = 10.0  # second connect point along a spatial pin's axis
+    sliders_first: bool = True  # grow the tree through point_on_line before pins
 
 
 @dataclasses.dataclass
@@ -77,7 +80,8 @@ def _label(c, k: int) -> str:
 
 
 def _fmt(v) -> str:
-    return " ".join(f"{float(x):.12g}" for x in np.atleast_1d(v))
+    """Numbers as MJCF text; rounding noise below 1e-15 written as 0."""
+    return " ".join(f"{(0.0 if abs(float(x)) < 1e-15 else float(x)) + 0.0:.12g}" for x in np.atleast_1d(v))
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
@@ -186,7 +190,7 @@ def assembly_to_mjcf(asm: Assembly, options: MjcfOptions | None = None) -> MjcfM
     # spanning tree from the world: shafts first, then sliders, then pins (file order)
     parent: dict[int, tuple[int, _Edge]] = {}
     reached = {WORLD}
-    rank = {"shaft": 0, "pol": 1, "pin": 2}
+    rank = {"shaft": 0, "pol": 1 if o.sliders_first else 3, "pin": 2}
     order = []
     while True:
         best = None
@@ -243,13 +247,15 @@ def assembly_to_mjcf(asm: Assembly, options: MjcfOptions | None = None) -> MjcfM
             couplings.append(labels[k])
 
     # loop closures: pins and sliders left out of the tree
-    loops, connects = [], []
+    loops, connects, sliders = [], [], []
     for e in edges:
         if id(e) in tree_edges or e.kind == "shaft":
             continue
         if e.kind == "pol":
-            raise AssemblyError(f"mjcf export: {', '.join(e.labels)}: a point_on_line that closes a loop is not "
-                                "supported (draw the slider so it is reached first)")
+            for pol, lab in zip(e.conns, e.labels):
+                sliders.append(_cut_slider(pol, lab, len(sliders), names, R, T, local))
+                loops.append(lab)
+            continue
         for pin, lab in zip(e.conns, e.labels):
             a = idx[pin.a.component]
             pw = T[a] + R[a] @ local(pin.a)
@@ -299,6 +305,12 @@ def assembly_to_mjcf(asm: Assembly, options: MjcfOptions | None = None) -> MjcfM
         inertia = np.zeros(3) if comp.inertia is None else np.broadcast_to(comp.inertia, 3)
         ET.SubElement(el, "inertial", pos=_fmt(comp.centre_of_mass() * MM), mass=_fmt(mass),
                       diaginertia=_fmt(_principal(inertia * MM * MM, o.min_inertia)))
+    for sl in sliders:  # a massless carriage on the line, joined to the sliding point
+        b = ET.SubElement(elems[names.index(sl["line"])], "body", name=sl["name"], pos=_fmt(sl["pos"]))
+        for j in sl["joints"]:
+            ET.SubElement(b, "joint", name=f"{sl['name']}_{j['type']}", type=j["type"], axis=_fmt(j["axis"]))
+        ET.SubElement(b, "inertial", pos="0 0 0", mass=_fmt(o.min_mass), diaginertia=_fmt([o.min_inertia] * 3))
+        floored.append(sl["name"])
     for i in range(n):
         _geoms(asm.components[i], elems[i])
     for m in asm.markers:
@@ -308,6 +320,10 @@ def assembly_to_mjcf(asm: Assembly, options: MjcfOptions | None = None) -> MjcfM
     sr, si = _fmt(o.solref), _fmt(o.solimp)
     for k, (lab, b1, b2, anchor) in enumerate(connects):
         ET.SubElement(eq, "connect", name=f"loop{k}", body1=b1, body2=b2, anchor=_fmt(anchor), solref=sr, solimp=si)
+    for sl in sliders:
+        kind = "weld" if sl["lock"] else "connect"
+        extra = {} if sl["lock"] else {"anchor": "0 0 0"}
+        ET.SubElement(eq, kind, name=sl["name"], body1=sl["name"], body2=sl["point"], solref=sr, solimp=si, **extra)
     for k, (lab, ja, jb, ratio) in enumerate(eq_joint):
         ET.SubElement(eq, "joint", name=f"phase{k}", joint1=ja, joint2=jb, polycoef=_fmt([0, ratio, 0, 0, 0]),
                       solref=sr, solimp=si)
@@ -319,6 +335,19 @@ def assembly_to_mjcf(asm: Assembly, options: MjcfOptions | None = None) -> MjcfM
     xml = ET.tostring(root, encoding="unicode") + "\n"
     return MjcfModel(xml, crank["name"], float(drv.ratio), {k: v for k, v in joint_names.items() if v},
                      loops, couplings, floored)
+
+
+def _cut_slider(pol: PointOnLine, label: str, k: int, names, R, T, local) -> dict:
+    """A point_on_line that closes a loop: a carriage body on the line's component (a slide
+    along the line, plus a hinge about ``axis`` with ``lock_rotation``), joined to the sliding
+    component by a connect (point) or, locked, a weld."""
+    b, a = names.index(pol.b.component), names.index(pol.a.component)
+    pw = T[a] + R[a] @ local(pol.a)
+    joints = [dict(type="slide", axis=pol.direction / np.linalg.norm(pol.direction))]
+    if pol.lock_rotation:
+        joints.append(dict(type="hinge", axis=pol.axis / np.linalg.norm(pol.axis)))
+    return dict(name=f"slider{k}", line=pol.b.component, point=pol.a.component, lock=bool(pol.lock_rotation),
+                pos=R[b].T @ (pw - T[b]) * MM, joints=joints, label=label)
 
 
 def _world_hinge(i: int, parent, joint_specs, names, what: str) -> dict:

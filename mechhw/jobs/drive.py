@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -185,11 +186,13 @@ def move_profile(distance_rev: float, v_max_rps: float, accel_rps2: float, dt: f
     return s.time_s, np.sign(distance_rev) * s.phase
 
 
-def open_device(cfg: DeviceConfig, traj: Trajectory | None = None) -> CrankDriver:
+def open_device(cfg: DeviceConfig, traj: Trajectory | None = None, design=None) -> CrankDriver:
     """Open the driver of ``cfg`` with what the design gives it.
 
     A simulated Dynamixel turns ``options.load`` if the device file names one, else the
-    design's own load (``traj``); a stepper gets the design's rest-to-rest move.
+    design file ``design`` exported to MuJoCo (``export.world_for_design``: an independent
+    physics world) when mujoco is installed, else the design's own load (``traj``); a
+    stepper gets the design's rest-to-rest move.
     """
     kw: dict = {}
     if cfg.kind == "stepper":
@@ -198,6 +201,10 @@ def open_device(cfg: DeviceConfig, traj: Trajectory | None = None) -> CrankDrive
         o = options_for(cfg)
         if o.load is not None:
             kw["plant"] = sim_load(o.load, cfg.source)
+        elif design is not None and importlib.util.find_spec("mujoco") is not None:
+            from mechhw.jobs.export import world_for_design
+
+            kw["plant"] = world_for_design(design)
         elif traj is not None:
             kw["plant"] = design_load(traj)
     return open_driver(cfg, **kw)
@@ -218,7 +225,7 @@ def drive(design, device, rpm: float | None = None, kind: str = "constant", cycl
     log = Path(log) if log else None
     if log:
         log.parent.mkdir(parents=True, exist_ok=True)
-    with open_device(cfg, traj) as drv:
+    with open_device(cfg, traj, design) as drv:
         drv.enable()
         samples = drv.run_schedule(schedule, log)
     t = np.array([s[0] for s in samples])

@@ -74,8 +74,9 @@ def noncircular(profile, distance: float, teeth: int | None = None, module: floa
     try:
         n, m = pair.fit_teeth(teeth, module)
     except ProfileError as e:
-        field = "--module" if module is not None and teeth is None else e.where
-        raise InputError(profile, field, e.message) from None
+        field = "--module" if module is not None and teeth is None else "--teeth"
+        what = "" if e.where.startswith("--") else f"{e.where}: {e.constraint}: "
+        raise InputError(profile, field, what + e.message) from None
     geo = pair.geometry()
     u = np.arange(PITCH_ROWS) / PITCH_ROWS
     r1, r2 = pair.radii(u)

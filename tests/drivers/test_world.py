@@ -162,6 +162,8 @@ def test_bad_input_names_the_field():
         World(pendulum(), "crank", coulomb_friction_Nm=-1.0)
     with pytest.raises(InputError, match=r"binding\[0\]"):
         World(pendulum(), "crank", binding=[{"phase": 0.1, "width": 0.0, "torque_Nm": 1.0}])
+    with pytest.raises(InputError, match=r"binding\[1\]"):
+        World(pendulum(), "crank", binding=[{"phase": 0.1, "width": 0.1, "torque_Nm": 1.0}, {"phase": 0.1}])
     with pytest.raises(InputError, match="xml"):
         World("<mujoco", "crank")
 

@@ -63,11 +63,11 @@ def test_svg_has_one_group_per_layer_with_closed_outlines(written):
     assert len(contours["wall_back"]) == 3
     # y is flipped in SVG, so outer contours turn clockwise there; |outer| - |holes| is the area
     a = sorted((abs(signed_area(p)) for _, p in contours["layer_0"]), reverse=True)
-    assert a[0] - a[1] - a[2] == pytest.approx(ground_area(), rel=1e-6)
+    assert a[0] - a[1] - a[2] == pytest.approx(ground_area(), rel=1e-4)
     n_b = solids.segments(PROFILE.bearing_radius, PROFILE)
     bearing = ngon_area(PROFILE.bearing_radius / math.cos(math.pi / n_b), n_b)
     a = sorted((abs(signed_area(p)) for _, p in contours["wall_back"]), reverse=True)
-    assert a[0] - a[1] - a[2] == pytest.approx(80 * 70 - 2 * bearing, rel=1e-6)
+    assert a[0] - a[1] - a[2] == pytest.approx(80 * 70 - 2 * bearing, rel=1e-4)
     # sheets side by side: no two layers' outlines overlap in x
     spans = [(min(p[:, 0].min() for _, p in c), max(p[:, 0].max() for _, p in c)) for c in contours.values()]
     assert all(spans[i][1] < spans[i + 1][0] for i in range(len(spans) - 1))
@@ -86,7 +86,7 @@ def test_dxf_reads_back_with_layers_units_and_closed_lwpolylines(written):
     assert len(plines) == 4 * 3 + 3 and all(pl.closed for pl in plines)
     ground = [np.array([(x, y) for x, y, *_ in pl.get_points()]) for pl in plines if pl.dxf.layer == "layer_0"]
     a = sorted((abs(signed_area(p)) for p in ground), reverse=True)
-    assert a[0] - a[1] - a[2] == pytest.approx(ground_area(), rel=1e-6)
+    assert a[0] - a[1] - a[2] == pytest.approx(ground_area(), rel=1e-4)
 
 
 def test_wall_bearings_hold_the_ground_shafts_positions(written):

@@ -15,7 +15,7 @@ from mechhw.errors import FabricationError
 from mechhw.fab.export import load_3mf, write_fabrication
 from mechhw.fab.gears import spur_shape
 from mechhw.fab.motion import placements, read_motion_csv
-from mechhw.fab.parts import build_parts
+from mechhw.fab.parts import MeshShape, WallSpec, build_parts
 from mechhw.files.assembly import load_assembly
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -136,14 +136,25 @@ def test_involute_gears_mesh_with_backlash_and_never_touch():
     tr = simulate(asm, steps=72)
     layers = {"ground": 0, "gear1": 1, "gear2": 1, "crank": 2}
 
+    # a support wall under the ground plate, holding both shafts in bearings
+    wall = WallSpec("base", np.array([[-30, -30], [50, -30], [50, 30], [-30, 30]], float), z=-5.0, thickness=3.0,
+                    bearings=np.array([[0.0, 0.0], [30.0, 0.0]]))
+
     def build(phase2):
         sh = {"gear1": spur_shape(1.0, 40, "O", PROFILE), "gear2": spur_shape(1.0, 20, "O", PROFILE, phase=phase2)}
-        return build_parts(asm, layers, PROFILE, shapes=sh)
+        return build_parts(asm, layers, PROFILE, shapes=sh, walls=[wall])
 
     meshing = build(math.pi + math.pi / 20)  # a space of gear2 faces gear1's tooth on the line of centres
     place = placements(meshing, list(tr.model.comp_names), tr.states)
     assert max(overlaps(meshing, place[k])[0] for k in range(72)) < 1e-6
-    assert {p.name for p in meshing.parts} >= {"shaft:gear1+ground", "shaft:gear2+crank+ground"}
+    assert {p.name for p in meshing.parts} >= {"shaft:gear1+ground", "shaft:gear2+crank+ground", "wall:base"}
+    # each shaft reaches from under the wall to over its highest part, through the bearings
+    for name, top in (("shaft:gear1+ground", "gear1"), ("shaft:gear2+crank+ground", "crank")):
+        i = meshing.names().index(name)
+        bb = np.asarray(meshing.parts[i].solid.transform(place[0, i, :3, :]).bounding_box())
+        zb = meshing.layer_bottom[meshing.layers[top]] + meshing.layer_thickness[meshing.layers[top]]
+        assert bb[2] == pytest.approx(-5.0 - PROFILE.axial_clearance - PROFILE.head_height)
+        assert bb[5] == pytest.approx(zb + PROFILE.axial_clearance + PROFILE.head_height)
     clash = build(math.pi)
     place = placements(clash, list(tr.model.comp_names), tr.states[:1])
     worst, pair = overlaps(clash, place[0])
@@ -170,3 +181,21 @@ def test_slider_rides_in_a_slot_as_long_as_its_stroke():
     assert np.ptp(slot[:, 1]) == pytest.approx(width, abs=2 * PROFILE.arc_tolerance)
     place = placements(parts, list(tr.model.comp_names), tr.states)
     assert max(overlaps(parts, place[k])[0] for k in range(72)) < 1e-6
+
+
+def test_a_character_part_is_read_from_its_mesh_file(tmp_path):
+    """A body part given as an STL file keeps its volume (minus the pin hole) and its height."""
+    box = trimesh.creation.box((30, 16, 5))
+    path = tmp_path / "torso.stl"
+    box.export(path)
+    from mechhw.design.assembly import Assembly, Component, Driver, Pin, PointRef
+    from mechhw.fab.solids import segments
+
+    asm = Assembly("body", [Component("torso", {"N": [10, 0, 0]}, fixed=True),
+                            Component("head", {"N": [10, 0, 0], "T": [10, 20, 0]})],
+                   [Pin(PointRef("torso", "N"), PointRef("head", "N")), Driver("head")])
+    parts = build_parts(asm, {"torso": 0, "head": 1}, PROFILE, shapes={"torso": MeshShape.load(path)})
+    n = segments(PROFILE.pin_hole_radius, PROFILE)
+    hole = 0.5 * n * (PROFILE.pin_hole_radius / math.cos(math.pi / n)) ** 2 * math.sin(2 * math.pi / n)
+    assert parts.part("torso").solid.volume() == pytest.approx((30 * 16 - hole) * 5, rel=1e-9)
+    assert parts.layer_thickness[0] == pytest.approx(5.0)

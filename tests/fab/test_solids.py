@@ -7,6 +7,7 @@ import pytest
 
 from mechhw.design.assembly import Assembly, Component, Driver, Pin, PointRef
 from mechhw.design.printing import PrintProfile
+from mechhw.errors import FabricationError
 from mechhw.fab import solids
 from mechhw.fab.export import to_trimesh
 from mechhw.fab.parts import build_parts
@@ -149,6 +150,27 @@ def test_mesh_part_is_drilled_for_its_pins():
     hole = ngon_area(PROFILE.pin_hole_radius / math.cos(math.pi / m), m)
     assert torso.solid.volume() == pytest.approx((800 - hole) * 6, rel=1e-9)
     assert ps.layer_thickness[0] == pytest.approx(6.0) and torso.solid.genus() == 1
-    with pytest.raises(Exception, match="torso"):
-        open_box = trimesh.Trimesh(box.vertices, box.faces[:-2], process=False)
-        build_parts(asm, {"torso": 0, "arm": 1}, PROFILE, shapes={"torso": MeshShape(open_box.vertices, open_box.faces)})
+    open_box = MeshShape(np.asarray(box.vertices), np.asarray(box.faces)[:-2])  # two triangles missing
+    with pytest.raises(FabricationError, match="body part 'torso'"):
+        build_parts(asm, {"torso": 0, "arm": 1}, PROFILE, shapes={"torso": open_box})
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=12, deadline=None)
+@given(d=st.floats(1.5, 8.0), clearance=st.floats(0.05, 0.5), tol_frac=st.floats(0.02, 0.25),
+       angle=st.floats(0, 2 * math.pi))
+def test_any_profile_keeps_the_pin_gap_between_clearance_and_clearance_plus_tolerance(d, clearance, tol_frac, angle):
+    # axial clearance wider than any radial gap here, so the nearest surfaces are radial
+    p = PrintProfile(pin_diameter=d, pin_clearance=clearance, arc_tolerance=clearance * tol_frac,
+                     axial_clearance=0.7, layer_gap=2.2)
+    q = [30 * math.cos(angle), 30 * math.sin(angle), 0]
+    asm = Assembly("pair", [Component("a", {"P": [0, 0, 0], "Q": q}, fixed=True),
+                            Component("b", {"P": [0, 0, 0], "R": [q[1], -q[0], 0]})],
+                   [Pin(PointRef("a", "P"), PointRef("b", "P")), Driver("b")])
+    ps = build_parts(asm, {"a": 0, "b": 1}, p)
+    placed = {q.name: q.solid.transform(q.local[:3, :]) for q in ps.parts}
+    for link in ("a", "b"):
+        gap = placed["pin:a.P-b.P"].min_gap(placed[link], 2.0)
+        assert p.pin_clearance - 1e-9 <= gap <= p.pin_clearance + p.arc_tolerance

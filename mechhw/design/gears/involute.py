@@ -134,13 +134,17 @@ class SpurGear:
         return math.sqrt(self.base_radius ** 2 + max(along, 0.0) ** 2)
 
     def _fillet_half_angle(self, radii: np.ndarray) -> np.ndarray:
-        """Half angular tooth thickness the rack's tip fillet and tip line leave at ``radii``; inf where they do not reach."""
+        """Half angular tooth thickness the rack's tip, fillet and sampled flank leave at ``radii`` (exact at
+        each sampled cutter point; the involute itself comes from the closed form); inf where none reaches."""
         rf, _, _, xc, yc = self._rack()
         a, r, m = self.pressure_angle, self.pitch_radius, self.module
-        # points on the cutter: the fillet arc from the tip line to the flank, then the tip line
+        # points on the cutter: the tip line, the fillet arc, then the straight flank (whose part
+        # beyond the interference point is what undercuts a small gear)
+        _, w_ref, y_ref, _, _ = self._rack()
         t = np.linspace(-math.pi / 2, -a, 48)
-        px = np.concatenate([xc + rf * np.cos(t), np.linspace(xc, 0.0, 8)])
-        py = np.concatenate([yc + rf * np.sin(t), np.full(8, yc - rf)])
+        yf = np.linspace(yc - rf * math.sin(a), y_ref + m, 64)
+        px = np.concatenate([np.linspace(0.0, xc, 8), xc + rf * np.cos(t), w_ref - (y_ref - yf) * math.tan(a)])
+        py = np.concatenate([np.full(8, yc - rf), yc + rf * np.sin(t), yf])
         # A cutter point (px, py) sits at (px - r phi, py) rotated by -phi in the gear frame, so its
         # distance from the centre is sqrt((px - r phi)^2 + py^2): at radius R, px - r phi = +-w.
         R = radii[:, None, None]

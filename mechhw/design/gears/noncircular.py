@@ -226,25 +226,26 @@ class NoncircularPair:
         for g in (0, 1):
             name = f"gear {g + 1}"
             if r[g].min() < 2.25 * module:
-                raise ProfileError("--teeth", "teeth", f"{name}: pitch radius {r[g].min():.3g} mm leaves no root "
-                                                       f"for module {module:.3g} mm teeth (needs >= {2.25 * module:.3g} mm)")
+                raise ProfileError(name, "root", f"pitch radius {r[g].min():.3g} mm leaves no root for module "
+                                                 f"{module:.3g} mm teeth (needs >= {2.25 * module:.3g} mm); "
+                                                 f"use more teeth or a gentler profile")
             convex = rho[g] > 0
             if np.any(convex):
                 k = np.argmin(np.where(convex, rho[g], np.inf))
                 if 2 * rho[g][k] / module < MIN_EQUIVALENT_TEETH:
-                    raise ProfileError("--teeth", "teeth",
-                                       f"{name}: radius of curvature {rho[g][k]:.3g} mm at input phase {u[k]:.3f} is "
-                                       f"under {MIN_EQUIVALENT_TEETH / 2:g} modules ({MIN_EQUIVALENT_TEETH / 2 * module:.3g} mm); "
-                                       f"use fewer teeth or a gentler profile")
+                    raise ProfileError(name, "radius of curvature",
+                                       f"{rho[g][k]:.3g} mm at input phase {u[k]:.3f} is under "
+                                       f"{MIN_EQUIVALENT_TEETH / 2:g} modules ({MIN_EQUIVALENT_TEETH / 2 * module:.3g} mm); "
+                                       f"use more teeth (a smaller module) or a gentler profile")
             concave = rho[g] < 0
             if np.any(concave):
                 margin = -rho[g][concave] - np.abs(rho[1 - g][concave])
                 k = np.argmin(margin)
                 if margin[k] < MIN_INTERNAL_MARGIN * module:
-                    raise ProfileError("--teeth", "teeth",
-                                       f"{name}: concave at input phase {u[concave][k]:.3f} with radius "
-                                       f"{-rho[g][concave][k]:.3g} mm, too tight around its mate for module {module:.3g} mm "
-                                       f"teeth; use fewer teeth or a gentler profile")
+                    raise ProfileError(name, "concave",
+                                       f"at input phase {u[concave][k]:.3f} with radius {-rho[g][concave][k]:.3g} mm, "
+                                       f"too tight around its mate for module {module:.3g} mm teeth; "
+                                       f"use more teeth (a smaller module) or a gentler profile")
 
     def outlines(self, teeth: int, module: float, n_flank: int = 12) -> tuple[np.ndarray, np.ndarray]:
         """Toothed outlines (n, 2) of gear 1 and gear 2, each in its body frame (mm), at phase 0 CCW.

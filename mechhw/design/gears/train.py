@@ -33,6 +33,7 @@ from scipy.optimize import minimize
 from mechhw.errors import GearTrainError
 
 X, Y, Z, R, W = range(5)
+_KINDS = ("non-intersection", "angular velocity", "min radius", "max radius", "depth", "mesh", "shaft")
 
 
 @dataclasses.dataclass
@@ -181,6 +182,10 @@ class GearTrain:
         d = float(np.hypot(*(gb.center[:2] - ga.center[:2])))
         gap = d - ra - rb
         n = 1 if same_way else (0 if self._direct_possible(ga, gb, d) else 2)
+        if n and ga.fixed and gb.fixed and d < ra + rb + 2 * self.module + self.clearance:
+            raise GearTrainError(pair, "non-intersection", f"{a} and {b} are {d:.4g} mm apart: their tips overlap "
+                                                           f"(>= {ra + rb + 2 * self.module + self.clearance:.4g} mm "
+                                                           f"needed) and they do not mesh directly")
         while n and gap > 2 * n * self.r_max * 0.95:
             n += 2
         last = None
@@ -203,8 +208,8 @@ class GearTrain:
         q = abs(gb.omega / ga.omega)  # z_a / z_b = q = P / Q
         P, Q = q.numerator, q.denominator
         if ga.fixed and gb.fixed:
-            return ga.teeth, gb.teeth
-        if ga.fixed or gb.fixed:
+            za, zb = ga.teeth, gb.teeth
+        elif ga.fixed or gb.fixed:
             za = ga.teeth if ga.fixed else None
             zb = gb.teeth if gb.fixed else None
             other = Fraction(za) / q if za is not None else Fraction(zb) * q
@@ -478,14 +483,12 @@ class GearTrain:
             self.sqp_iterations += int(res.nit)
             x = res.x
         e, g = eq(x), ineq(x)
-        tol = 1e-6
         viol = np.concatenate([np.abs(e), np.maximum(-g, 0.0)])
-        if len(viol) and viol.max() > tol:
+        if len(viol) and viol.max() > 1e-6:
             k = int(np.argmax(viol))
             label = (leq + lin)[k]
-            raise GearTrainError(pair, label.split(" ")[0] if not label.startswith(("non-", "min", "max", "angular"))
-                                 else " ".join(label.split(" ")[:-1]),
-                                 f"{label} is violated by {viol[k]:.3g} (the constraint that binds)")
+            kind = next(c for c in _KINDS if label.startswith(c))
+            raise GearTrainError(pair, kind, f"{label} is violated by {viol[k]:.3g} (the constraint that binds)")
         return full(x)
 
     # ----- output ----------------------------------------------------------------------------

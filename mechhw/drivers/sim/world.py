@@ -103,10 +103,16 @@ class World:
                         ("backlash_deg", backlash_deg), ("torque_noise_Nm", torque_noise_Nm)):
             if not (math.isfinite(v) and v >= 0):
                 raise InputError("<sim>", name, f"must be a number >= 0, got {v!r}")
-        self.binding = [b if isinstance(b, Binding) else Binding(**b) for b in binding]
-        for k, b in enumerate(self.binding):
-            if not (b.width > 0 and b.torque_Nm >= 0):
-                raise InputError("<sim>", f"binding[{k}]", "needs width > 0 and torque_Nm >= 0")
+        self.binding = []
+        for k, b in enumerate(binding):
+            try:
+                b = b if isinstance(b, Binding) else Binding(**b)
+                ok = all(math.isfinite(float(x)) for x in (b.phase, b.width, b.torque_Nm))
+            except (TypeError, ValueError):
+                ok = False
+            if not ok or not (b.width > 0 and b.torque_Nm >= 0):
+                raise InputError("<sim>", f"binding[{k}]", "needs {phase, width > 0, torque_Nm >= 0} (rev, rev, N m)")
+            self.binding.append(b)
         self.backlash = math.radians(backlash_deg)
         self.mj = mj
         self.model = mj.MjModel.from_xml_string(_augment(xml, crank_joint, self.backlash, rotor_inertia_kgm2))
@@ -147,7 +153,8 @@ class World:
 
     @q.setter
     def q(self, rad: float) -> None:
-        self.place(rad - (self.q - self.crank_q))
+        """Move the motor side to ``rad`` (the mechanism follows on its branch, speed kept)."""
+        self.place(rad - (self.q - self.crank_q), self.crank_w)
 
     @property
     def w(self) -> float:
@@ -198,13 +205,19 @@ class World:
         return out
 
     def _set_losses(self, motor_damping: float, motor_coulomb: float) -> None:
-        m = self.model
-        m.dof_damping[:] = self._base_damping
-        m.dof_frictionloss[:] = self._base_friction
-        m.dof_damping[self.crank_dof] += self.viscous
-        m.dof_frictionloss[self.crank_dof] += self.coulomb + float(self.binding_torque(self.phase))
-        m.dof_damping[self.in_dof] += motor_damping
-        m.dof_frictionloss[self.in_dof] += motor_coulomb
+        """Crank-joint friction (with bindings at the current phase) plus the motor's terms."""
+        m, c, i = self.model, self.crank_dof, self.in_dof
+        dry = self._base_friction[c] + self.coulomb
+        if self.binding:
+            dry += float(self.binding_torque(self.phase))
+        visc = self._base_damping[c] + self.viscous
+        if i == c:
+            m.dof_frictionloss[c] = dry + motor_coulomb
+            m.dof_damping[c] = visc + motor_damping
+        else:
+            m.dof_frictionloss[c], m.dof_damping[c] = dry, visc
+            m.dof_frictionloss[i] = self._base_friction[i] + motor_coulomb
+            m.dof_damping[i] = self._base_damping[i] + motor_damping
 
     # ----- kinematics on MuJoCo's own constraints -------------------------------------------
     def _eq_rows(self):
@@ -222,9 +235,10 @@ class World:
     def place(self, q_rad: float, w_rad_s: float = 0.0, step_rad: float = math.radians(5.0)) -> None:
         """Put the crank at ``q_rad`` with the loops closed, all turning at crank speed ``w_rad_s``.
 
-        A rotor (backlash) keeps its offset from the crank. Moves in steps of at most ``step_rad`` from the current pose, projecting the other
-        joints onto MuJoCo's equality constraints (Gauss-Newton) after each, so the
-        mechanism stays on its branch. Velocities are set in the constraints' null space.
+        A rotor (backlash) keeps its offset from the crank. Moves in steps of at most
+        ``step_rad`` from the current pose, projecting the other joints onto MuJoCo's
+        equality constraints (Gauss-Newton) after each, so the mechanism stays on its
+        branch. Velocities are set in the constraints' null space.
         """
         d = self.data
         q0 = self.crank_q
