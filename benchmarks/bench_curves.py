@@ -20,6 +20,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from mechhw.design import curves as cv
+from mechhw.design.placement import align
 from mechhw.design import metric as mt
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results import best_of, write_section as write_results_section  # noqa: E402
@@ -128,9 +129,9 @@ def run(quick: bool = False) -> str:
     # 3. alignment of the top-5 matches onto the query
     top = cv.nearest(q, db, w, k=5)[0]
     qc = coupler_like_curves(1, seed=2)[0][0]
-    t_align = best_of(lambda: [cv.align(big[i], qc) for i in top], repeat=10)
+    t_align = best_of(lambda: [align(big[i], qc) for i in top], repeat=10)
     t_align_loop = best_of(lambda: [loop_align(big[i], qc) for i in top], repeat=2)
-    ok = all(cv.align(big[i], qc).offset == loop_align(big[i], qc)[1] for i in top)
+    ok = all(align(big[i], qc).offset == loop_align(big[i], qc)[1] for i in top)
     rows.append(("align top-5 onto the query (96 pts, all offsets by FFT)",
                  f"{t_align * 1e3:.2f} ms", f"SVD per offset loop {t_align_loop * 1e3:.1f} ms",
                  t_align_loop / t_align))

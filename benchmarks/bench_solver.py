@@ -53,9 +53,67 @@ def peak_memory() -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+_AT_TREE = r"""
+import json, sys, time
+import numpy as np
+from mechhw.design import mechanisms
+from mechhw.design.model import compile_assembly
+from mechhw.design.solver import solve
+from mechhw.design.walker import walker
+def best(fn, n):
+    fn(); b = 1e9
+    for _ in range(n):
+        t = time.perf_counter(); fn(); b = min(b, time.perf_counter() - t)
+    return b
+jt = mechanisms.get("jansen")
+mj = compile_assembly(jt.build(jt.default))
+mw = compile_assembly(walker())
+asm = mechanisms.get("fourbar").build(mechanisms.get("fourbar").default)
+for c in asm.components:
+    c.euler = np.array([0.2, 0.3, 0.0])  # the same four-bar in a tilted plane: the spatial path
+ms = compile_assembly(asm)
+assert not ms.planar
+ph360, ph100, ph90 = np.arange(360) / 360, np.arange(100) / 100, np.arange(90) / 90
+out = dict(jansen=best(lambda: solve(mj, ph360), 30), walker=best(lambda: solve(mw, ph100), 7),
+           spatial=best(lambda: solve(ms, ph90), 5))
+print(json.dumps(out))
+"""
+
+
+#: the last commit before the compiled plan (issue 12): the "before" of the speed work
+BASELINE_REV = "e0674da"
+
+
+def against_baseline(rev: str = BASELINE_REV) -> tuple[dict, dict, str]:
+    """The same three solves in this tree and in commit ``rev``'s tree (``git archive``, a
+    read-only git command), each in a fresh process, interleaved twice: (now, before, rev)."""
+    import os
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        tar = subprocess.run(["git", "archive", rev, "mechhw"], cwd=ROOT, capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", d], input=tar, check=True)
+        runs = {"now": [], "before": []}
+        for _ in range(2):
+            for key, tree in (("now", str(ROOT)), ("before", d)):
+                env = dict(os.environ, PYTHONPATH=tree)
+                res = subprocess.run([sys.executable, "-c", _AT_TREE], cwd=tree, env=env, capture_output=True,
+                                     text=True, check=True)
+                runs[key].append(json.loads(res.stdout.strip().splitlines()[-1]))
+    best = {k: {n: min(r[n] for r in v) for n in v[0]} for k, v in runs.items()}
+    return best["now"], best["before"], rev
+
+
 def main() -> str:
     rows = []
     notes = []
+    now, before, rev = against_baseline()
+    rows.append(row("Jansen leg, 360-step cycle, precompiled `solve` (against the baseline commit)", now["jansen"],
+                    before["jansen"], f"commit {rev}"))
+    rows.append(row("walker, 100 steps, precompiled `solve` (against the baseline commit)", now["walker"],
+                    before["walker"], f"commit {rev}"))
+    rows.append(row("tilted four-bar (spatial Newton path), 90 steps, `solve` (against the baseline commit)",
+                    now["spatial"], before["spatial"], f"commit {rev}"))
     # 1. four-bar, one 360-step cycle
     fb = load_assembly(ROOT / "mechhw" / "examples" / "fourbar.toml")
     m = compile_assembly(fb)

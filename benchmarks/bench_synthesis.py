@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from mechhw.design import curves as cv
+from mechhw.design.placement import align
 from mechhw.design import database as D
 from mechhw.design import mechanisms as M
 from mechhw.design import synthesis as S
@@ -121,7 +122,7 @@ def run(quick: bool) -> str:
         q2 = cv.describe(x[::-1], x[::-1].mean(0))
         d2 = cv.distances(q2, db.shape, w, exact=True)
         best = np.argsort(np.minimum(d, d2))[:5]
-        return [cv.align(db.curves[i], x) for i in best]
+        return [align(db.curves[i], x) for i in best]
 
     tf = []
     for x in targets[:10]:

@@ -1,4 +1,4 @@
-"""The ``mechhw`` command: parse, call the library, print. No physics here.
+"""The ``mechhw`` command: argparse only; each command calls one ``mechhw.jobs`` function and prints.
 
 Exit codes: 0 ok; 2 bad input (one line naming file and field); 3 the assembly cannot be
 simulated (the diagnosis); 4 a device failed (motor stopped, log kept).
@@ -275,9 +275,29 @@ def _run_gears_noncircular(args) -> int:
     return 0
 
 
+# ----- gui -----------------------------------------------------------------------------------
+def _add_gui(sub) -> None:
+    p = sub.add_parser("gui", help="the interactive designer (PySide6, docs/gui.md)")
+    p.add_argument("file", nargs="?", help="assembly / design TOML to open")
+    p.add_argument("--screenshot", metavar="FILE.png", help="render the window with the file loaded to a PNG and exit")
+    p.add_argument("--size", default="1440x900", help="window size WxH in px for --screenshot (default 1440x900)")
+    p.add_argument("--tab", choices=["sketch", "hardware", "gears"], help="side panel to show")
+    p.set_defaults(func=_run_gui)
+
+
+def _run_gui(args) -> int:
+    from mechhw.jobs.gui import run
+
+    try:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise InputError("<command line>", "--size", f"expected WxH in px, got {args.size!r}") from None
+    return run(args.file, args.screenshot, size=(w, h), tab=args.tab)
+
+
 # ----- registry ---------------------------------------------------------------------------
 ADDERS = [_add_demo, _add_simulate, _add_sim, _add_metric, _add_db, _add_synthesize, _add_drive, _add_bench,
-          _add_export, _add_gears]
+          _add_export, _add_gears, _add_gui]
 
 
 def build_parser() -> argparse.ArgumentParser:

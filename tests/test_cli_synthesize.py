@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from mechhw.cli import main
-from mechhw.design import database as D
 from mechhw.files import database as FD
 from mechhw.design import mechanisms as M
 from mechhw.files import target as targets
@@ -82,6 +81,8 @@ def test_svg_input(tmp_path):
     out = tmp_path / "out"
     assert main(["synthesize", str(f), "--top", "1", "--time-limit", "2", "--out", str(out)]) == 0
     assert (out / "assembly.toml").exists()
+    # the file holds two paths: the result says which one was taken
+    assert json.loads((out / "result.json").read_text())["target"]["path"] == "<path>, the first of 2 shapes (2 paths)"
 
 
 BAD = {

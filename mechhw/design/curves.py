@@ -1,4 +1,4 @@
-"""Closed motion curves: resampling, features and distance (paper Sec. 5.1), alignment (Sec. 4).
+"""Closed motion curves: resampling, features and distance (paper Sec. 5.1).
 
 A curve is a closed polygon ``(n, 2)`` (or ``(n, 3)``, projected onto its best-fit plane) in
 any length unit; the last vertex connects back to the first. Every curve belongs to the
@@ -35,17 +35,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mechhw.design.placement import Similarity
 from mechhw.errors import MechhwError
 
 __all__ = [
     "FEATURE_NAMES",
     "INDICATOR_NAMES",
     "N_SAMPLES",
-    "Alignment",
     "DegenerateCurve",
     "Descriptors",
-    "align",
     "curvature",
     "describe",
     "distance",
@@ -579,46 +576,3 @@ def distance(curve_a, curve_b, A, anchor_a=None, anchor_b=None, n: int = N_SAMPL
     """Metric distance between two curves given as points (convenience, exact path)."""
     da, db = describe(curve_a, anchor_a, n), describe(curve_b, anchor_b, n)
     return float(np.sqrt(squared_differences(da, db) @ _weights(A))[0])
-
-
-# ----- alignment (Sec. 4: place a database mechanism onto the user's curve) ---------------
-class Alignment(NamedTuple):
-    """The similarity mapping a source curve onto a target (x -> scale R x + t), and the fit."""
-
-    similarity: Similarity  # 2-D, R det +1, t in target units
-    offset: int  # resampled source point (k + offset) % N pairs with target point k
-    aligned: np.ndarray  # (n, 2) the original source points, transformed
-    rms: float  # root mean square of the N paired residuals, target unit
-
-
-def align(source, target, n_samples: int | None = None) -> Alignment:
-    """Best similarity (scale, rotation, translation; no reflection) from source onto target.
-
-    source : (n, 2), target : (m, 2) closed curves. Both are resampled to N = n_samples
-    (default max(n, m)) equal arc-length points; for every cyclic correspondence offset the
-    optimal rotation and scale are closed form (Umeyama / complex Procrustes), and the
-    complex cross-correlation z(l) = sum_k b_k conj(a_(k+l)) evaluates all offsets in one FFT:
-    the best offset maximizes |z(l)|, R = rotation by arg z, scale = |z| / sum |a|^2.
-    """
-    src, tgt = np.asarray(source, float), np.asarray(target, float)
-    if src.ndim != 2 or src.shape[1] != 2 or tgt.ndim != 2 or tgt.shape[1] != 2:
-        raise ValueError(f"align needs (n, 2) curves, got {src.shape} and {tgt.shape}")
-    N = int(n_samples or max(len(src), len(tgt)))
-    a, b = resample(src, N), resample(tgt, N)
-    ma, mb = a.mean(0), b.mean(0)  # a cyclic shift keeps the centroid: it is offset-free
-    za = (a[:, 0] - ma[0]) + 1j * (a[:, 1] - ma[1])
-    zb = (b[:, 0] - mb[0]) + 1j * (b[:, 1] - mb[1])
-    z = np.fft.ifft(np.fft.fft(za) * np.conj(np.fft.fft(zb)))  # sum_k a_(k+l) conj(b_k)
-    z = np.conj(z)  # sum_k b_k conj(a_(k+l)): b ~ s e^(i phi) a
-    offset = int(np.argmax(np.abs(z)))
-    naa = float((np.abs(za) ** 2).sum())
-    if naa == 0.0:
-        raise DegenerateCurve([0], "source curve has no extent")
-    zbest = z[offset]
-    scale = float(np.abs(zbest) / naa)
-    phi = float(np.angle(zbest))
-    sim = Similarity.planar(scale, phi, np.zeros(2))
-    sim.t = mb - scale * sim.R @ ma
-    fitted = sim.apply(np.roll(a, -offset, axis=0))  # paired with b point by point
-    rms = float(np.sqrt(((fitted - b) ** 2).sum(axis=1).mean()))
-    return Alignment(sim, offset, sim.apply(src), rms)

@@ -19,7 +19,7 @@ origin), ``N_TRACE`` samples at phases k / N_TRACE revolutions. Distances are in
 metric's normalized units.
 
 Query (Sec. 4): :func:`query` ranks the database by the metric, aligns each candidate to the
-target by a similarity (``curves.align``: scale, rotation, translation, start offset),
+target by a similarity (``placement.align``: scale, rotation, translation, start offset),
 optionally discards mechanisms whose aligned bounding box (every point of every component
 over a cycle, from the solver) does not fit a gear box ``(W, H)`` mm, and returns the best k.
 
@@ -38,7 +38,7 @@ import numpy as np
 
 from mechhw.design import curves as cv
 from mechhw.design import mechanisms as mech
-from mechhw.design.placement import Similarity
+from mechhw.design.placement import Similarity, align
 from mechhw.errors import MechhwError
 
 __all__ = [
@@ -163,7 +163,8 @@ def _trace_curves(mt: mech.MechanismType, P: np.ndarray, n_trace: int):
 def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADIUS, metric=None,
             seed: int = 0, box: float = DEFAULT_BOX, probes_per_sample: int = PROBES_PER_SAMPLE,
             batch: int = BATCH, global_fraction: float = GLOBAL_FRACTION, max_probes: int | None = None, patience: int | None = None,
-            n_trace: int = N_TRACE, progress: Callable[[int], None] | None = None) -> TypeSamples:
+            n_trace: int = N_TRACE, progress: Callable[[int], None] | None = None,
+            cancel: Callable[[], bool] | None = None) -> TypeSamples:
     """Poisson-disk sampling of one type's motions in metric space (Sec. 4.1).
 
     Every batch holds ``probes_per_sample`` probes around each of the oldest unexpanded
@@ -171,7 +172,8 @@ def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADI
     cap on the count, a purely recursive process would only cover the neighbourhood of its
     first seeds. Stops at ``max_curves`` accepted curves, at ``max_probes`` probes (default 60 per wanted
     curve) or when ``patience`` probes in a row (default 8 batches) brought nothing new.
-    ``progress(n)`` is called with the number of newly accepted curves after each batch.
+    ``progress(n)`` is called with the number of newly accepted curves after each batch;
+    ``cancel() -> True`` ends the sampling after the current batch (what was accepted is kept).
     """
     from mechhw.design import metric as metric_mod
 
@@ -191,7 +193,7 @@ def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADI
     probes = infeasible = rejected = 0
     since = 0
     saturated = False
-    while len(params) < max_curves and probes < max_probes:
+    while len(params) < max_curves and probes < max_probes and not (cancel is not None and cancel()):
         n_global = batch if head >= len(frontier) else int(round(global_fraction * batch))
         P = rng.uniform(lo, hi, (n_global, mt.nparams))
         if head < len(frontier):
@@ -320,12 +322,16 @@ def _explore_job(args):
 
 
 def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0, radius: float = DEFAULT_RADIUS,
-          metric=None, progress: Callable[[int, str], None] | None = None, **explore_kwargs) -> MotionDatabase:
+          metric=None, progress: Callable[[int, str], None] | None = None, cancel: Callable[[], bool] | None = None,
+          **explore_kwargs) -> MotionDatabase:
     """Explore every type (default the 8 ``mechanisms.DATABASE_TYPES``) into one database.
 
     ``workers > 1`` explores the types in a spawn-context process pool; ``progress(n, type)``
     is called with the number of newly accepted curves of a type (of at most
-    ``max_per_type * len(types)`` in all).
+    ``max_per_type * len(types)`` in all). ``cancel() -> True`` stops early: one process
+    ends its current type's sampling after the current batch and explores no further types;
+    with a pool the types not yet started are dropped and the running ones finish first.
+    The database holds what was accepted until then.
     """
     from mechhw.design import metric as metric_mod
 
@@ -338,8 +344,10 @@ def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0,
     results: dict[str, TypeSamples] = {}
     if workers <= 1 or len(types) == 1:
         for t in types:
+            if cancel is not None and cancel():
+                break
             results[t] = explore(t, metric=metric, progress=(lambda n, t=t: progress(n, t)) if progress else None,
-                                 **kwargs)
+                                 cancel=cancel, **kwargs)
     else:
         ctx = multiprocessing.get_context("spawn")
         mgr = ctx.Manager() if progress else None  # progress messages from the workers
@@ -349,9 +357,12 @@ def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0,
                 futs = {pool.submit(_explore_job, (t, kwargs, metric.weights, q)): t for t in types}
                 pending = set(futs)
                 while pending:
+                    if cancel is not None and cancel():
+                        pending = {f for f in pending if not f.cancel()}
                     done = {f for f in pending if f.done()}
                     for f in done:
-                        results[futs[f]] = f.result()
+                        if not f.cancelled():
+                            results[futs[f]] = f.result()
                     pending -= done
                     while q is not None and not q.empty():
                         t, n = q.get()
@@ -361,7 +372,7 @@ def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0,
         finally:
             if mgr:
                 mgr.shutdown()
-    return MotionDatabase.from_samples([results[t] for t in types], metric, radius, seed)
+    return MotionDatabase.from_samples([results[t] for t in types if t in results], metric, radius, seed)
 
 
 # ----- mechanism extent (gear box test) ---------------------------------------------------------------
@@ -466,7 +477,7 @@ def query(db: MotionDatabase, target, k: int = 5, anchor=None, gearbox=None, met
         part = []
         for d, i, rev in order[s:s + chunk]:
             xt = x[::-1] if rev else x
-            al = cv.align(db.curves[i], xt)
+            al = align(db.curves[i], xt)
             part.append(Match(db.type_of(i), db.params_of(i), i, d, al.similarity, al.offset, al.rms,
                               al.aligned, rev))
         matches += _fit_gearbox(part, gearbox) if gearbox is not None else part

@@ -164,9 +164,11 @@ class Encoding:
     """CNF of "a valid assignment with m layers" in the order encoding.
 
     Variable 1 is the constant true. ``x[i, k]`` (n, m+1) holds the literal of
-    "layer(i) >= k": column 0 is true (1), column m false (-1). The pin-length soft clauses
-    (two per pin and step k, one broken exactly when the two ends differ at step k, so the
-    broken count is ``sum |la - lb|``) are in ``soft`` (S, 2).
+    "layer(i) >= k": column 0 is true (1), column m false (-1). Pin lengths are order-encoded
+    too: ``e[q, j-1]`` (Q, m-1) is forced true when ``|layer(a_q) - layer(b_q)| >= j``, so the
+    least number of true ``e`` is the least total pin length; their negations are the unit
+    soft clauses. (Unit softs on the distance let a core-guided solver take each forced unit
+    of length at once; per-step "ends differ" softs were orders of magnitude slower.)
     """
 
     def __init__(self, inst: Instance, m: int):
@@ -193,13 +195,27 @@ class Encoding:
             for cl in ([-dd, -x[c, k], x[a, k + 1]], [-dd, -x[c, k], x[b, k + 1]],
                        [dd, -x[a, k], x[c, k + 1]], [dd, -x[b, k], x[c, k + 1]]):
                 blocks.append(np.stack(cl, -1).reshape(-1, 3))
+        Q = len(inst.pin_a)
+        self.e = (self.top + 1 + np.arange(Q * (m - 1))).reshape(Q, m - 1)
+        self.top += self.e.size
+        if self.e.size:
+            a, b = inst.pin_a[:, None], inst.pin_b[:, None]
+            for j in range(1, m):  # la >= k + j and lb <= k (or swapped) -> e_j
+                kk = np.arange(m - j)
+                ej = np.broadcast_to(self.e[:, j - 1, None], (Q, m - j))
+                blocks.append(np.stack([-x[a, kk + j], x[b, kk + 1], ej], -1).reshape(-1, 3))
+                blocks.append(np.stack([-x[b, kk + j], x[a, kk + 1], ej], -1).reshape(-1, 3))
+            if m > 2:
+                blocks.append(np.stack([-self.e[:, 1:], self.e[:, :-1]], -1).reshape(-1, 2))
         self.clauses = blocks
-        if m > 1 and len(inst.pin_a):
-            xa, xb = x[inst.pin_a, 1:m], x[inst.pin_b, 1:m]
-            self.soft = np.concatenate([np.stack([-xa, xb], -1).reshape(-1, 2),
-                                        np.stack([xa, -xb], -1).reshape(-1, 2)])
-        else:
-            self.soft = np.zeros((0, 2), int)
+        self.soft = -self.e.ravel()
+
+    def break_reversal(self, i: int) -> None:
+        """Keep one of each mirrored pair of solutions (layer -> m-1-layer maps every
+        solution to one of equal cost): demand layer(i) <= (m-1) // 2."""
+        h = (self.m - 1) // 2 + 1
+        if h < self.m:
+            self.clauses.append(np.array([[-self.x[i, h]]]))
 
     def hard(self) -> list[list[int]]:
         """The hard clauses as lists of ints (python-sat's input)."""
@@ -226,10 +242,19 @@ class Encoding:
 SAT_SOLVER = "cadical195"
 
 
+def _encode(inst: Instance, m: int) -> Encoding:
+    enc = Encoding(inst, m)
+    edges = inst.differ_edges()
+    if inst.n:
+        deg = np.bincount(edges.ravel(), minlength=inst.n) if len(edges) else np.zeros(inst.n, int)
+        enc.break_reversal(int(np.argmax(deg)))
+    return enc
+
+
 def feasible(inst: Instance, m: int, solver: str = SAT_SOLVER):
     """Layers (n,) of some valid m-layer assignment, or None when none exists (proven)."""
     Solver = require("pysat.solvers", EXTRA).Solver
-    enc = Encoding(inst, m)
+    enc = _encode(inst, m)
     with Solver(name=solver, bootstrap_with=enc.hard()) as s:
         return enc.decode(s.get_model()) if s.solve() else None
 
@@ -256,46 +281,41 @@ def min_pin_length_rc2(inst: Instance, m: int) -> tuple[np.ndarray, int]:
     """Least-pin-length m-layer assignment (n,) and its cost, proven by RC2 MaxSAT."""
     formula = require("pysat.formula", EXTRA)
     rc2 = require("pysat.examples.rc2", EXTRA)
-    enc = Encoding(inst, m)
+    enc = _encode(inst, m)
     w = formula.WCNF()
     w.extend(enc.hard())
-    for cl in enc.soft.tolist():
-        w.append(cl, weight=1)
+    for lit in enc.soft.tolist():
+        w.append([lit], weight=1)
     with rc2.RC2(w, solver="g4", adapt=True, exhaust=True, minz=True) as opt:
         model = opt.compute()
         if model is None:
             raise LayeringInfeasible(inst.n, f"{m} layers")
         L = enc.decode(model)
-    return L, pin_length(inst, L)
+        cost = pin_length(inst, L)
+        if cost != opt.cost:  # the encoding's own count must be the geometric one
+            raise AssertionError(f"RC2 cost {opt.cost} but the assignment's pin length is {cost}")
+    return L, cost
 
 
 def min_pin_length_lsu(inst: Instance, m: int, budget: int | None = None,
                        solver: str = "glucose4") -> tuple[np.ndarray, int, bool]:
     """Least-pin-length m-layer assignment by iterated SAT: find one, then demand a smaller
-    total through a totalizer over the "ends differ at step k" literals until UNSAT.
+    total through a totalizer over the distance literals until UNSAT.
 
     ``budget``: conflicts per SAT call; when one runs out the best found so far is returned
     with ``proven=False``. Returns (layers (n,), cost, proven).
     """
     Solver = require("pysat.solvers", EXTRA).Solver
     card = require("pysat.card", EXTRA)
-    enc = Encoding(inst, m)
-    hard = enc.hard()
-    top = enc.top
-    diff = []
-    if len(enc.soft):  # d_s >= "ends differ at this step": d or ~(soft clause)
-        d = top + 1 + np.arange(len(enc.soft))
-        top += len(enc.soft)
-        hard.extend(np.concatenate([enc.soft, d[:, None]], 1).tolist())
-        diff = d.tolist()
-    with Solver(name=solver, bootstrap_with=hard) as s:
+    enc = _encode(inst, m)
+    with Solver(name=solver, bootstrap_with=enc.hard()) as s:
         if not s.solve():
             raise LayeringInfeasible(inst.n, f"{m} layers")
         best = enc.decode(s.get_model())
         cost = pin_length(inst, best)
         if cost == 0:
             return best, 0, True
-        tot = card.ITotalizer(lits=diff, ubound=cost, top_id=top)
+        tot = card.ITotalizer(lits=enc.e.ravel().tolist(), ubound=cost, top_id=enc.top)
         s.append_formula(tot.cnf.clauses)
         try:
             while cost > 0:

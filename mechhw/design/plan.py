@@ -252,7 +252,7 @@ def _compile(m: Model, plan: Plan, angle: np.ndarray) -> None:
         i64([k for k in range(len(m.ph_a)) if not plan.profile[k] and k not in made_ph]), i64(m.drv_comp),
         i64([d for d in range(len(m.drv_comp)) if d not in made_drv]), i64([m.fx_comp[i] for i, _ in fx_rows]),
         i64([x for _, x in fx_rows]), i64([6 * i + (5 if x == 2 else x) for i, x in fx_rows]),
-        i64(m.marker_point), placed)
+        i64(m.marker_point), placed, bool(plan.complete))
 
 
 class PlanRunner:
@@ -351,7 +351,7 @@ _NO_STATES = np.zeros((1, 1, 1, 3))
 
 @njit(cache=True, nogil=True)
 def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, drv_chk, fx_comp, fx_dim,
-         fx_src, mk_point, placed, points, state0, fx, ang, ph_ratio, ph_off, pol_dir3, theta, signs, init,
+         fx_src, mk_point, placed, complete, points, state0, fx, ang, ph_ratio, ph_off, pol_dir3, theta, signs, init,
          from_drawn, unwrap, residual, nmk, out, mk, bad, res):
     """The compiled program: every op for every (member b, phase t), then phases, rows, markers.
 
@@ -400,9 +400,10 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, 
                         X0[c] = s[0] + 1j * s[1]
                         A0[c] = s[2]
                         R0[c] = np.cos(s[2]) + 1j * np.sin(s[2])
-            X[:] = X0
-            R[:] = R0
-            A[:] = A0
+            if not complete:  # bodies the plan does not reach keep their start values
+                X[:] = X0
+                R[:] = R0
+                A[:] = A0
             lock = False
             for n in range(ops.shape[0]):
                 k = ops[n, 0]
@@ -468,10 +469,12 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, 
                     q = R[c] * e0[c]
                     rel = np.arctan2(q.imag, q.real)
                     if unwrap:
-                        if t > 0:
-                            turns[c] -= two_pi * np.rint((rel - prev[c]) / two_pi)
-                        else:
+                        if t == 0:
                             turns[c] = 0.0
+                        elif rel - prev[c] > np.pi:  # both in (-pi, pi]: at most one turn apart
+                            turns[c] -= two_pi
+                        elif rel - prev[c] < -np.pi:
+                            turns[c] += two_pi
                         prev[c] = rel
                         rel += turns[c]
                     A[c] = state0[b, c, 5] + rel

@@ -286,9 +286,9 @@ class _Solver:
             S6 = self.to_spatial(S_cycle, p) if charts is None else plain_states(S_cycle, charts)
             markers = marker_positions(m, S6)
         S6[~okm] = np.nan
-        if S_cycle is not None:
-            S_cycle[~okm] = np.nan
-        markers[~okm] = np.nan
+        for a in (S_cycle, charts, markers):
+            if a is not None:
+                a[~okm] = np.nan
         return BatchResult(m, t, S6, markers, okm, failures, S_cycle, charts)
 
     # ----- pieces --------------------------------------------------------------------------

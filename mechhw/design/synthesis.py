@@ -228,7 +228,9 @@ class OptimizeResult:
 def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, marker: str = "P",
              timing: bool = False, phases=None, similarity: Similarity | None = None, transform: bool = True,
              feasible: Callable[[np.ndarray], str | None] | None = None, outer: int = 3, maxiter: int = 150,
-             rel_step: float = 1e-6, time_limit: float | None = None, method: str = "lbfgsb") -> OptimizeResult:
+             rel_step: float = 1e-6, time_limit: float | None = None, method: str = "lbfgsb",
+             progress: Callable[[float, str], None] | None = None,
+             cancel: Callable[[], bool] | None = None) -> OptimizeResult:
     """Minimize Eq. 2 over the parameters of any assembly builder (and its placement).
 
     build(p) -> Assembly; p0, lower, upper (P,) (use +-inf for unbounded); target (m, 2|3)
@@ -241,10 +243,27 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
     time_limit (s): stop early (the best point so far is returned). method: ``"lbfgsb"``
     (the paper's quasi-Newton on F and its gradient, Eq. 3) or ``"trf"`` (scipy's bounded
     trust-region Gauss-Newton on the residuals of Eq. 2, with the same IFT Jacobians).
+    progress(done, message): called after every evaluation with the fraction (0..1) of the
+    budget used (evaluations of ``outer * maxiter``, or time of ``time_limit``) and the best
+    F so far; cancel() -> True stops at the next evaluation like the time limit does (the
+    best point so far is returned, ``message`` "cancelled").
     """
     if method not in ("lbfgsb", "trf"):
         raise ValueError(f"method must be 'lbfgsb' or 'trf', got {method!r}")
     t_start = time.perf_counter()
+
+    def stop() -> bool:
+        """Out of time, or the caller cancelled."""
+        over = time_limit is not None and time.perf_counter() - t_start > time_limit
+        return over or (cancel is not None and bool(cancel()))
+
+    def report(run: int, F_best: float) -> None:
+        if progress is not None:
+            done = prob.evaluations / max(1, outer * maxiter)
+            if time_limit:
+                done = max(done, (time.perf_counter() - t_start) / time_limit)
+            progress(min(done, 0.99), f"run {run + 1}/{outer}: F {F_best:.4g} mm^2")
+
     target = np.asarray(target, float)
     if target.ndim != 2 or target.shape[1] not in (2, 3) or len(target) < 3:
         raise ValueError(f"target must be (m, 2|3) with m >= 3, got {target.shape}")
@@ -301,7 +320,7 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
 
         def fun(z):
             th = theta_start + D * z
-            if time_limit is not None and time.perf_counter() - t_start > time_limit:
+            if stop():
                 return best["F"] / scale_F, np.zeros_like(z)  # out of time: L-BFGS-B stops here
             try:
                 f, g = prob.value_and_grad(th, t_given)
@@ -309,6 +328,7 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
                 return _INFEASIBLE, np.zeros_like(z)
             if f < best["F"]:
                 best["F"], best["theta"] = f, th.copy()
+            report(it, best["F"])
             return f / scale_F, g * D / scale_F
 
         zlo, zhi = (lo_all - theta_start) / D, (hi_all - theta_start) / D
@@ -318,10 +338,15 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
             res = minimize(fun, np.zeros(len(theta)), jac=True, method="L-BFGS-B", bounds=zb, options=opts)
             iterations += int(res.nit)
         else:
-            res = _trf(prob, theta_start, D, zlo, zhi, t_given, best, scale_F, maxiter, t_start, time_limit)
+            res = _trf(prob, theta_start, D, zlo, zhi, t_given, best, scale_F, maxiter, stop,
+                       lambda it=it: report(it, best["F"]))
             iterations += int(res.nfev)
         message = str(res.message)
         theta = best["theta"]
+        if cancel is not None and cancel():  # cancelled: no re-pairing, finish with the best point
+            F = best["F"]
+            history.append(F)
+            break
         # re-pair: a target point may have a closer point on another part of the curve
         theta_new, c = correspond(theta, False)
         try:
@@ -335,21 +360,26 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
         improved = history[-1] - F_new
         F = F_new
         history.append(F)
-        if improved <= 1e-6 * max(history[-2], 1e-300) or (time_limit and time.perf_counter() - t_start > time_limit):
+        if improved <= 1e-6 * max(history[-2], 1e-300) or stop():
             break
+    if cancel is not None and cancel():
+        message = "cancelled"
     p, sim = prob.split(theta)
     ph = np.mod(prob.phases(theta, t_given), 1.0)
     x, _, _ = prob.marker_and_jacobian(p, ph)
     c = dense(theta)
     d = curve_distance(target, c)
     shift = float(np.mod(theta[-1], 1.0)) if timing else 0.0
+    if progress is not None:
+        progress(1.0, f"done: F {F:.4g} mm^2")
     return OptimizeResult(p.copy(), sim, ph, shift, sim.apply(x), c, F, F0, float(np.sqrt((d**2).mean())),
                           float(d.max()), float(np.sqrt((d0**2).mean())), float(d0.max()), iterations,
                           prob.evaluations, time.perf_counter() - t_start, history, message)
 
 
-def _trf(prob, theta_start, D, zlo, zhi, base, best, scale_F, maxiter, t_start, time_limit):
-    """scipy least_squares (bounded trust region) on the scaled residuals of Eq. 2."""
+def _trf(prob, theta_start, D, zlo, zhi, base, best, scale_F, maxiter, stop, report):
+    """scipy least_squares (bounded trust region) on the scaled residuals of Eq. 2; ``stop()``
+    ends it (time limit or cancel), ``report()`` is called after each evaluation."""
     from scipy.optimize import least_squares
 
     norm = np.sqrt(prob.m * scale_F)  # residuals in units of the span, like F / span^2
@@ -360,8 +390,7 @@ def _trf(prob, theta_start, D, zlo, zhi, base, best, scale_F, maxiter, t_start, 
         key = z.tobytes()
         if key not in cache:
             th = theta_start + D * z
-            over = time_limit is not None and time.perf_counter() - t_start > time_limit
-            if over and "r" in last:  # out of time: a zero Jacobian ends the trust-region run
+            if "r" in last and stop():  # out of time: a zero Jacobian ends the trust-region run
                 return last["r"] / norm, np.zeros_like(last["J"])
             try:
                 r, J = prob.residuals(th, base)
@@ -369,6 +398,7 @@ def _trf(prob, theta_start, D, zlo, zhi, base, best, scale_F, maxiter, t_start, 
                 if f < best["F"]:
                     best["F"], best["theta"] = f, th.copy()
                 last["r"], last["J"] = r, J
+                report()
                 cache.clear()
                 cache[key] = (r / norm, J * D / norm)
             except (AssemblyError, Infeasible, np.linalg.LinAlgError):
@@ -455,7 +485,9 @@ def type_problem(type_name: str):
 
 def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bool = False, phases=None,
                anchor=None, refine: int | None = None, time_limit: float = 8.0, quick_iter: int = 20,
-               maxiter: int = 150, outer: int = 3, method: str = "trf") -> SynthesisResult:
+               maxiter: int = 150, outer: int = 3, method: str = "trf",
+               progress: Callable[[float, str], None] | None = None,
+               cancel: Callable[[], bool] | None = None) -> SynthesisResult:
     """Query the motion database ``db`` for a target curve (m, 2) mm and optimize the best matches.
 
     The k best distinct-type matches (``database.query``, ``per_type=1``); the first
@@ -465,6 +497,9 @@ def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bo
     Candidates are returned sorted by their final rms distance to the target. ``method``
     as in :func:`optimize`; the default here is ``"trf"`` (Gauss-Newton on the residuals of
     Eq. 2 with the IFT Jacobians: 10-20x fewer solves than L-BFGS-B in the benchmarks).
+    progress(done, message) gets the fraction (0..1) of the work done (each quick run one
+    share, the final run one more); cancel() -> True stops the optimizations at their next
+    evaluation and skips the rest (the candidates keep what they had).
     """
     from mechhw.design import database
 
@@ -482,26 +517,32 @@ def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bo
     t1 = time.perf_counter()
     todo = cands[: (len(cands) if refine is None else refine)]
 
-    def run(c, p0, sim, iters, n_outer, limit):
+    shares = len(todo) + 1
+
+    def run(c, p0, sim, iters, n_outer, limit, share):
         build, feasible, lo, hi = type_problem(c.type)
+        sub = None if progress is None else (lambda d, msg: progress((share + d) / shares, f"{c.type}: {msg}"))
         try:
             return optimize(build, p0, lo, hi, target, marker=mech.get(c.type).marker, timing=timing, phases=phases,
                             similarity=sim, feasible=feasible, maxiter=iters, outer=n_outer, time_limit=limit,
-                            method=method)
+                            method=method, progress=sub, cancel=cancel)
         except (AssemblyError, Infeasible) as e:
             c.error = str(e)
             return None
 
     quick = 0.5 * time_limit / max(1, len(todo))
-    for c in todo:
-        c.result = run(c, c.match.params, c.match.similarity, quick_iter, 1, quick)
+    cancelled = (lambda: False) if cancel is None else cancel
+    for j, c in enumerate(todo):
+        if cancelled():
+            break
+        c.result = run(c, c.match.params, c.match.similarity, quick_iter, 1, quick, j)
     done = [c for c in todo if c.result is not None]
-    if done:
+    if done and not cancelled():
         c = min(done, key=lambda c: c.result.rms)
         left = time_limit - (time.perf_counter() - t1)
         if left > 0.2:
             r0 = c.result
-            r = run(c, r0.params, r0.similarity, maxiter, outer, left)
+            r = run(c, r0.params, r0.similarity, maxiter, outer, left, len(todo))
             if r is not None and r.rms <= r0.rms:
                 r.F0, r.rms0, r.max_error0 = r0.F0, r0.rms0, r0.max_error0
                 r.iterations += r0.iterations
@@ -509,5 +550,7 @@ def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bo
                 r.seconds += r0.seconds
                 c.result = r
     to = time.perf_counter() - t1
+    if progress is not None:
+        progress(1.0, "cancelled" if cancelled() else "done")
     cands.sort(key=lambda c: c.rms)
     return SynthesisResult(target, cands, tq, to)

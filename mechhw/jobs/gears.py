@@ -56,8 +56,8 @@ def noncircular_info(pair: NoncircularPair, teeth: int, module: float, geometry:
         "arc_length_mm": [round(x, 6) for x in g.arc_length],
         "pitch_radius_mm": {"gear1": [round(x, 6) for x in g.radius_range[0]],
                             "gear2": [round(x, 6) for x in g.radius_range[1]]},
-        "min_radius_of_curvature_mm": {"gear1": {"convex": fin(g.min_convex_radius[0]), "concave": fin(g.min_concave_radius[0])},
-                                       "gear2": {"convex": fin(g.min_convex_radius[1]), "concave": fin(g.min_concave_radius[1])}},
+        "min_radius_of_curvature_mm": {
+            f"gear{k + 1}": {"convex": fin(g.min_convex_radius[k]), "concave": fin(g.min_concave_radius[k])} for k in (0, 1)},
         "pressure_angle_deg": [round(g.pressure_angle[0], 6), round(g.pressure_angle[1], 6)],
         "concave": {"gear1": g.concave[0], "gear2": g.concave[1]},
     }

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from mechhw.design import mechanisms as mech
-from mechhw.design.synthesis import Candidate, Similarity, SynthesisResult, synthesize
+from mechhw.design.synthesis import Candidate, SynthesisResult, synthesize
 from mechhw.errors import AssemblyError, InputError
 from mechhw.files import database as dbfile
 from mechhw.files.atomic import write_all

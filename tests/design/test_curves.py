@@ -5,6 +5,7 @@ import pytest
 from scipy.optimize import fsolve
 
 from mechhw.design import curves as cv
+from mechhw.design import placement as PL
 
 
 def rot(phi):
@@ -226,7 +227,7 @@ def test_align_recovers_similarity_and_offset_exactly():
     src = equilateral(64, seed=1)
     s, phi, t, k = 2.7, 2.1, np.array([12.0, -4.0]), 23
     tgt = np.roll(s * src @ rot(phi).T + t, -k, axis=0)  # tgt[i] = T(src[i + k])
-    al = cv.align(src, tgt)
+    al = PL.align(src, tgt)
     assert al.similarity.scale == pytest.approx(s, rel=1e-9)
     np.testing.assert_allclose(al.similarity.R, rot(phi), atol=1e-9)
     np.testing.assert_allclose(al.similarity.t, t, atol=1e-8)
@@ -239,12 +240,12 @@ def test_align_never_reflects_and_handles_unequal_counts():
     t = np.linspace(0, 2 * np.pi, 90, endpoint=False)
     src = np.column_stack([np.cos(t) + 0.4 * np.cos(2 * t), np.sin(t)])
     mirrored = src * [1, -1]
-    al = cv.align(src, mirrored)
+    al = PL.align(src, mirrored)
     assert np.linalg.det(al.similarity.R) == pytest.approx(1.0)
     assert al.rms > 0.05
     t2 = np.linspace(0, 2 * np.pi, 140, endpoint=False) + 0.1
     tgt = 3.0 * np.column_stack([np.cos(t2) + 0.4 * np.cos(2 * t2), np.sin(t2)]) @ rot(0.5).T
-    al = cv.align(src, tgt)
+    al = PL.align(src, tgt)
     assert al.similarity.scale == pytest.approx(3.0, rel=1e-2)
     np.testing.assert_allclose(al.similarity.R, rot(0.5), atol=1e-2)
     assert al.rms < 0.02 and al.aligned.shape == src.shape
@@ -298,7 +299,7 @@ def test_property_similarity_invariance_and_alignment(s, phi, tx, ty, k, ax, ay)
     # f5 is an axis angle: equal modulo pi (it may sit on the +-pi/2 seam)
     np.testing.assert_allclose(np.delete(f1, 4), np.delete(f0, 4), atol=1e-6)
     assert abs(np.sin(f1[4] - f0[4])) < 1e-6
-    al = cv.align(_POLY, moved)
+    al = PL.align(_POLY, moved)
     assert al.offset == k and al.rms < 1e-6 * max(s, 1)
     assert al.similarity.scale == pytest.approx(s, rel=1e-9)
     np.testing.assert_allclose(al.similarity.R, rot(phi), atol=1e-9)

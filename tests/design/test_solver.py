@@ -179,6 +179,11 @@ def test_batch_matches_brute_force_feasibility(closed_form):
         np.testing.assert_allclose(res.markers[b, :, 0, :2], want[b], atol=1e-7)
     for b in np.flatnonzero(~feasible):
         assert isinstance(res.failures[b], LockUp)
+    # failed members carry NaN, never numbers that look like a pose
+    assert np.isnan(res.states[~feasible]).all() and np.isnan(res.markers[~feasible]).all()
+    assert np.isfinite(res.states[feasible]).all()
+    if res.form_states is not None:
+        assert np.isnan(res.form_states[~feasible]).all()
 
 
 def test_simulate_batch_accepts_assemblies():
@@ -222,3 +227,20 @@ def test_prismatic_pair_from_two_locked_point_on_lines():
         np.testing.assert_allclose(res.markers[0, :, 0, 0], want_x, atol=1e-8)
         np.testing.assert_allclose(res.markers[0, :, 0, 1], e, atol=1e-9)
         np.testing.assert_allclose(res.states[0, :, 3, 5], 0.0, atol=1e-9)  # the block never turns
+
+
+def test_solving_leaves_the_model_a_plain_value():
+    """Nothing is cached on a Model: the solver's derived data live in ``prepare``."""
+    import dataclasses
+
+    from mechhw.design.model import Model
+    from mechhw.design.solver import prepare
+
+    m = compile_assembly(fourbar(**GEOM))
+    fields = {f.name for f in dataclasses.fields(Model)}
+    solve(m, PH[:8])
+    assert set(vars(m)) == fields
+    prep = prepare(m)
+    assert prep is prepare(m) and prep.rank_checked
+    other = m.with_params(m.params.take([0]))
+    assert prepare(other) is not prep and not prepare(other).rank_checked

@@ -18,6 +18,7 @@ from mechhw.drivers.sim.motor import constant_load  # noqa: E402
 from mechhw.errors import DeviceError, DeviceFault, DeviceTimeout, InputError, PortLost  # noqa: E402
 from mechhw.files.device import config_from_dict, load_device_config  # noqa: E402
 from tests.fakes.dxl_proxy import DxlFaultProxy  # noqa: E402
+from tests.fakes.load import load_factor  # noqa: E402
 
 TOL_REV = 0.5 / 360.0
 ROOT = Path(__file__).resolve().parents[2]
@@ -200,7 +201,7 @@ def test_follows_30_rpm_schedule(sim_driver, tmp_path):
     samples = sim_driver.run_schedule(sched, log_path=log)
     # at 30 rpm (from 1.0 s on; the ramp ends at 0.5 s): the brief's <= 0.5 deg RMS
     err = true_tracking_error_rev(servo, samples, sched, t_from=1.0)
-    assert len(err) > 600  # the simulator advanced at least every 2-3 ms
+    assert len(err) > 600 / load_factor()  # the simulator advanced every 2-3 ms (less often when loaded)
     rms_deg = float(np.sqrt(np.mean(err**2)) * 360)
     assert rms_deg <= 0.5, f"RMS phase error at 30 rpm {rms_deg:.3f} deg"
     # whole run including the 1 rev/s^2 ramp: typically ~0.1 deg RMS, but a host stall of
@@ -245,32 +246,36 @@ def test_direction_and_ratio_map_to_the_servo():
 def test_overload_is_a_device_fault_with_torque_off_and_log_kept(tmp_path):
     d = DynamixelDriver(sim_config(options={"sim_overload_s": 0.3}))
     servo = d.sim.servos[0]
-    t_jam = []
+    jam = {}
+    sampled = []
 
-    def jam(t, s):
-        if t > 0.5 and not t_jam:
-            t_jam.append(t)
-            # the leaky overload timer may hold some time already (torque peaks of the ramp)
-            t_jam.append(servo.overload.acc)
-            jam_at = s.phase
-            servo.set_load(lambda ph, sp: 2000.0 * (ph - jam_at))  # crank jammed: a stiff stop
+    def jam_it(t, s):
+        sampled.append(s.time_s)  # sampling instants, on the monotonic clock the simulator runs on
+        if t > 0.5 and not jam:
+            with servo.lock:
+                # the jam acts from the servo's own time on (its thread may lag the host's);
+                # the leaky overload timer may hold some time already (torque peaks of the ramp)
+                jam["t"], jam["held"] = servo.t, servo.overload.acc
+                jam_at = s.phase
+                servo.set_load(lambda ph, sp: 2000.0 * (ph - jam_at))  # crank jammed: a stiff stop
 
     log = tmp_path / "fault.csv"
     try:
         with pytest.raises(DeviceFault) as e:
-            d.run_schedule(ramp_schedule(duration=4.0), log_path=log, on_sample=jam)
+            d.run_schedule(ramp_schedule(duration=4.0), log_path=log, on_sample=jam_it)
         assert "overload" in str(e.value) and str(e.value).startswith("sim-test: ")
         assert not servo.torque_on
         rows = list(csv.DictReader(open(log)))
-        t_last = float(rows[-1]["time_s"])
-        # overload needs 0.3 s of torque above the limit (less what the timer held at the jam);
-        # the fault surfaces on the tick after it trips, so the last row precedes the trip by
-        # at most one sampling interval: 10 ms, or longer where the host stalled just then
-        held = t_jam[1]
+        assert len(rows) == len(sampled) >= 50
+        # overload needs 0.3 s of torque above the limit, less what the timer held at the jam,
+        # in the servo's time (plus the time the torque takes to rise past the limit). The fault
+        # surfaces on the read after the trip, so the last row precedes the earliest trip by at
+        # most one sampling interval: 10 ms, or the longest recent gap where the host stalled
+        held = jam["held"]
         assert held < 0.3
-        tick = max(0.015, t_last - float(rows[-2]["time_s"]) + 0.005)
-        gaps = np.diff([float(r["time_s"]) for r in rows[-6:]])
-        assert t_jam[0] + (0.3 - held) - tick <= t_last <= t_jam[0] + 1.5 and len(rows) >= 50, (t_jam, t_last, gaps)
+        earliest = jam["t"] + (0.3 - held)
+        tick = max(0.015, max(np.diff(sampled[-6:])) + 0.005)
+        assert earliest - tick <= sampled[-1] <= earliest + 1.5, (jam, sampled[-1] - earliest, np.diff(sampled[-6:]))
         assert any("overload" in msg for msg in d.hardware_error())
         with pytest.raises(DeviceFault, match="reboot"):
             d.enable()

@@ -1,5 +1,6 @@
 """The unmodified dynamixel-sdk talking to the simulated servos over a pty."""
 
+import math
 import time
 
 import pytest
@@ -9,6 +10,7 @@ sdk = pytest.importorskip("dynamixel_sdk")
 from mechhw.drivers.dynamixel import protocol as P  # noqa: E402
 from mechhw.drivers.sim.dxl_server import start_sim  # noqa: E402
 from mechhw.drivers.sim.servo import HW_OVERLOAD  # noqa: E402
+from tests.fakes.load import load_factor  # noqa: E402
 
 OK = sdk.COMM_SUCCESS
 
@@ -21,7 +23,7 @@ class RetryingPacketHandler:
     protocol behaviour; every reply that does arrive is still checked exactly.
     """
 
-    RETRY = ("read", "write1", "write2", "write4", "ping", "writeTxRx", "regWriteTxRx")
+    RETRY = ("read", "write1", "write2", "write4", "ping", "writeTxRx", "regWriteTxRx", "reboot")
 
     def __init__(self):
         self._ph = sdk.PacketHandler(2.0)
@@ -32,7 +34,7 @@ class RetryingPacketHandler:
             return fn
 
         def call(*args):
-            for _ in range(4):
+            for _ in range(math.ceil(4 * load_factor())):
                 out = fn(*args)
                 result = out[1] if name.startswith(("read", "ping")) else out[0]
                 if result not in (sdk.COMM_RX_TIMEOUT, sdk.COMM_RX_CORRUPT):

@@ -22,6 +22,7 @@ from mechhw.errors import DeviceError, DeviceFault, PortLost
 from mechhw.jobs.drive import move_profile
 from mechhw.files.device import load_device_config, options_for
 from tests.fakes.faulty_serial import FaultySerial
+from tests.fakes.load import load_factor
 from tests.fakes.stepper_fixtures import TICK, require_toolchain
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -93,9 +94,11 @@ def test_retransmission_through_a_lossy_link_keeps_the_exact_count():
         # 0.4 % of bytes dropped and 0.4 % bit-flipped, both ways: about one
         # exchange in six is damaged somewhere
         lossy = FaultySerial(raw, drop=0.004, corrupt=0.004, seed=3)
-        # a bad link gets more patience: retries, watchdog and lead are device-file options
-        d = StepperDriver(config(index=False, retries=12, watchdog_ms=2000, lead_s=0.4), transport=lossy,
-                          move_profile=move_profile)
+        # a bad link gets more patience: retries, watchdog and lead are device-file options; on a
+        # loaded machine the harness and this process get less CPU, so real-time allowances scale
+        f = load_factor()
+        d = StepperDriver(config(index=False, retries=12, watchdog_ms=int(2000 * f), lead_s=0.4 * f,
+                                 reply_timeout_ms=60 * f), transport=lossy, move_profile=move_profile)
         try:
             d.enable()
             d.home()  # index = false: here is zero
@@ -115,18 +118,22 @@ def test_firmware_reset_mid_run_is_a_fault_and_leaves_the_motor_off(drv, tmp_pat
     drv.enable()
     drv.home()
     log = tmp_path / "run.csv"
-    timer = threading.Timer(0.8, drv.sim.reset)
-    timer.start()
+    seen = []
+
+    def reset_after_20(t, sample):  # on the driver's I/O thread, right after the 20th row
+        seen.append(t)
+        if len(seen) == 20:
+            drv.sim.reset()
+
     with pytest.raises(DeviceFault) as e:
-        drv.run_schedule(schedule(3.0, 1.0), log_path=log)
-    timer.join()
+        drv.run_schedule(schedule(3.0, 1.0), log_path=log, on_sample=reset_after_20)
     assert "sim-stepper" in str(e.value) and "reset" in str(e.value)
     s1 = drv.sim.stats()
     time.sleep(0.2)
     s2 = drv.sim.stats()
     assert s1["resets"] == 1 and s2["enabled"] is False and s2["steps"] == s1["steps"]
     rows = list(csv.DictReader(log.open()))
-    assert len(rows) >= 20  # everything up to the fault is on disk
+    assert len(rows) == len(seen) == 20  # everything up to the fault is on disk, nothing after
     assert 0 < float(rows[-1]["phase_meas"]) < 3.0
 
 
@@ -163,12 +170,15 @@ def test_keepalive_holds_an_idle_enabled_motor(drv):
 
 def test_emergency_stop_from_another_thread_mid_run(drv):
     drv.enable()
-    timer = threading.Timer(0.6, drv.emergency_stop)
-    timer.start()
-    t0 = time.monotonic()
-    drv.run_schedule(schedule(4.0, 1.0))
-    timer.join()
-    assert time.monotonic() - t0 < 2.0
+    asked = []
+
+    def estop_after_30(t, sample):  # ~0.6 s in: another thread pulls the stop
+        if len(asked) == 0 and t > 0.6:
+            asked.append(time.monotonic())
+            threading.Thread(target=drv.emergency_stop).start()
+
+    drv.run_schedule(schedule(4.0, 1.0), on_sample=estop_after_30)
+    assert asked and time.monotonic() - asked[0] < 0.5 * load_factor()  # the run ends at its next tick
     s1 = drv.sim.stats()
     time.sleep(0.2)
     s2 = drv.sim.stats()

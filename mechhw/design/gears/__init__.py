@@ -2,5 +2,6 @@
 
 numpy/scipy only. ``involute`` holds spur-gear geometry and printable tooth outlines,
 ``noncircular`` the phase profile and pitch curves of a timing pair, ``train`` the gear
-trains that connect driving gears to the one input driver.
+trains that connect driving gears to the one input driver, ``bevel`` straight bevel pairs
+on intersecting axes.
 """

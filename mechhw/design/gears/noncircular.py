@@ -67,6 +67,17 @@ class PhaseProfile:
         d = self._g(u - np.floor(u), order)
         return 1 + d if order == 1 else d
 
+    def jet(self, u):
+        """(f, df, d2f, d3f) at input phases u in one pass over the spline's pieces."""
+        u = np.asarray(u, float)
+        w = u - np.floor(u)
+        x, c = self._g.x, self._g.c
+        k = np.clip(np.searchsorted(x, w, side="right") - 1, 0, len(x) - 2)
+        t = w - x[k]
+        c3, c2, c1, c0 = c[0, k], c[1, k], c[2, k], c[3, k]
+        return (u + ((c3 * t + c2) * t + c1) * t + c0, 1 + (3 * c3 * t + 2 * c2) * t + c1,
+                6 * c3 * t + 2 * c2, 6 * c3)
+
     def inverse(self, v, iterations: int = 30):
         """u with f(u) = v (Newton; f' > 0 so the solution is unique)."""
         v = np.asarray(v, float)
@@ -91,13 +102,14 @@ class PhaseProfile:
 DEFAULT_MODULE = 1.5  # mm: FDM prints it reliably (the minimum is involute.MIN_MODULE)
 MIN_EQUIVALENT_TEETH = 12  # a convex stretch must curve no tighter than a 12-tooth spur gear
 MIN_INTERNAL_MARGIN = 5.0  # concave stretch: |rho| - rho of the mate >= 5 modules (internal-gear interference)
+MAX_TOOTH_SHAPES = 12  # distinct equivalent spur gears whose teeth are laid on one pitch curve
 
 
 @dataclasses.dataclass(frozen=True)
 class PairGeometry:
     """Analysis of the pitch curves of a non-circular pair (lengths mm, angles deg, phases rev)."""
 
-    arc_length: tuple[float, float]  # per revolution, gear 1 and gear 2
+    arc_length: tuple[float, float]  # per revolution, gear 1 and gear 2, each its own sampled polyline
     radius_range: tuple[tuple[float, float], tuple[float, float]]  # (min, max) pitch radius per gear
     min_convex_radius: tuple[float, float]  # smallest radius of curvature where convex (inf: nowhere)
     min_concave_radius: tuple[float | None, float | None]  # smallest |radius| where concave, None if never
@@ -119,6 +131,7 @@ class NoncircularPair:
         if not distance > 0:
             raise ProfileError("pair", "distance", f"centre distance must be > 0 mm, got {distance!r}")
         self.profile, self.distance, self.pressure_angle = profile, float(distance), float(pressure_angle)
+        self._cache: dict = {}
 
     # --- radii and their derivatives in u ---------------------------------------------------
     def radii(self, u):
@@ -126,21 +139,20 @@ class NoncircularPair:
         return self.profile.pitch_radii(self.distance, u)
 
     def _r1_derivs(self, u):
-        A, f = self.distance, self.profile
-        d1, d2, d3 = f.derivative(u, 1), f.derivative(u, 2), f.derivative(u, 3)
+        A = self.distance
+        f, d1, d2, d3 = self.profile.jet(u)
         r = A * d1 / (1 + d1)
         ru = A * d2 / (1 + d1) ** 2
         ruu = A * (d3 * (1 + d1) - 2 * d2 ** 2) / (1 + d1) ** 3
-        return r, ru, ruu, d1, d2
+        return r, ru, ruu, d1, d2, f
 
     def _polar(self, gear: int, u):
         """(r, dr/dtheta, d2r/dtheta2, theta) of pitch curve ``gear`` (1 or 2) at input phases u."""
-        r1, r1u, r1uu, d1, d2 = self._r1_derivs(u)
+        r1, r1u, r1uu, d1, d2, f = self._r1_derivs(u)
         if gear == 1:
             return r1, -r1u / TWO_PI, r1uu / TWO_PI ** 2, -TWO_PI * np.asarray(u, float)
         r2, r2u, r2uu = self.distance - r1, -r1u, -r1uu
-        return (r2, r2u / (TWO_PI * d1), (r2uu * d1 - r2u * d2) / (TWO_PI ** 2 * d1 ** 3),
-                np.pi + TWO_PI * self.profile(u))
+        return (r2, r2u / (TWO_PI * d1), (r2uu * d1 - r2u * d2) / (TWO_PI ** 2 * d1 ** 3), np.pi + TWO_PI * f)
 
     def pitch_curve(self, gear: int, u) -> np.ndarray:
         """Points (n, 2) of pitch curve ``gear`` in its body frame (mm, about its own axis) at phases u."""
@@ -149,11 +161,17 @@ class NoncircularPair:
 
     def speed(self, u):
         """ds/du (mm per rev of input) of the contact point along either pitch curve."""
-        r1, r1u, _, _, _ = self._r1_derivs(u)
+        r1, r1u, *_ = self._r1_derivs(u)
         return np.hypot(TWO_PI * r1, r1u)
 
-    def arc_table(self, n: int = 8192):
+    def arc_table(self, n: int = 4096):
         """Dense table (u (n+1,), s (n+1,)): arc length from phase 0 (Simpson on the speed), mm."""
+        key = ("arc", n)
+        if key not in self._cache:
+            self._cache[key] = self._arc_table(n)
+        return self._cache[key]
+
+    def _arc_table(self, n: int):
         u = np.linspace(0.0, 1.0, 2 * n + 1)
         v = self.speed(u)
         h = 1.0 / (2 * n)
@@ -187,10 +205,11 @@ class NoncircularPair:
         r1, r2 = self.radii(u)
         mu = np.abs(self.transmission_angle(u)).max()
         a0 = math.degrees(self.pressure_angle)
-        L = self.arc_length()
+        dense = np.linspace(0.0, 1.0, 2 * n + 1)  # each gear's own closed polyline, measured apart
+        L = tuple(float(np.hypot(*np.diff(self.pitch_curve(k, dense), axis=0).T).sum()) for k in (1, 2))
         conv = tuple(float(x[x > 0].min()) if np.any(x > 0) else math.inf for x in rho)
         conc = tuple(float(-x[x < 0].max()) if np.any(x < 0) else None for x in rho)
-        return PairGeometry((L, L), ((float(r1.min()), float(r1.max())), (float(r2.min()), float(r2.max()))),
+        return PairGeometry(L, ((float(r1.min()), float(r1.max())), (float(r2.min()), float(r2.max()))),
                             conv, conc, tuple(_intervals(u, x < 0) for x in rho),
                             (a0 - math.degrees(mu), a0 + math.degrees(mu)))
 
@@ -214,7 +233,8 @@ class NoncircularPair:
                                                        f"give one of the two")
         if m < min_module:
             raise ProfileError("--teeth", "teeth", f"{teeth} teeth on {L:.3f} mm give module {m:.3g} mm, under the "
-                                                   f"printable {min_module:g} mm: use at most {int(L / (math.pi * min_module))}")
+                                                   f"printable {min_module:g} mm: use at most "
+                                                   f"{int(L / (math.pi * min_module))}")
         self.check_teeth(teeth, m)
         return int(teeth), float(m)
 
@@ -252,7 +272,8 @@ class NoncircularPair:
 
         Each tooth is the involute tooth of the spur gear whose pitch circle best fits the pitch
         curve at the tooth's centre (tooth count 2 rho / m rounded, 200 on flat or concave
-        stretches), laid along the pitch curve: arc length on it and offset along its normal.
+        stretches; at most 12 distinct counts per gear, each tooth taking the nearest), laid along
+        the pitch curve: arc length on it and offset along its normal.
         Gear 1 has a tooth centred on the phase-0 contact point, gear 2 a space there.
         """
         from mechhw.design.gears.involute import SpurGear
@@ -264,8 +285,11 @@ class NoncircularPair:
         for g, start in ((1, 0.0), (2, 0.5 * pitch)):
             centres = start + pitch * np.arange(teeth)
             rho = self.curvature_radius(g, np.interp(centres, s_tab, u_tab))
-            z_eq = np.where((rho > 0) & (2 * rho / module < 200), np.rint(2 * rho / module), 200).astype(int)
-            z_eq = np.maximum(z_eq, 3)
+            z_eq = np.rint(np.clip(np.where(rho > 0, 2 * rho / module, 200.0), 3, 200)).astype(int)
+            kinds = np.unique(z_eq)
+            if len(kinds) > MAX_TOOTH_SHAPES:  # use a few shapes: each tooth takes the nearest in log scale
+                keep = kinds[np.unique(np.rint(np.geomspace(1, len(kinds), MAX_TOOTH_SHAPES)).astype(int) - 1)]
+                z_eq = keep[np.argmin(np.abs(np.log(z_eq)[:, None] - np.log(keep)[None]), 1)]
             s_all, n_all = [], []
             cache = {}
             for c, z in zip(centres, z_eq):

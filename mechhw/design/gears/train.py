@@ -121,8 +121,14 @@ class GearTrain:
             return []
         if abs(dz) < 1e-9:
             return self._sequential(a, b, [])
-        s = f"{a}>{b}"
         self._check_depth((a, b), dz)
+        if not ga.fixed:  # a's own plane is not part of this step: it keeps its target size
+            self._set_teeth(ga, self._nearest_teeth(ga.target_radius))
+        mate = next((g.name for g in self.gears.values() if g.shaft == ga.shaft and g.fixed
+                     and abs(g.center[2] - gb.center[2]) < 1e-9), None)
+        if mate is not None:  # a's shaft already carries a gear in b's plane: connect from that one
+            return self._sequential(mate, b, [], pair=(a, b))
+        s = self._unique(f"{a}>{b}")
         sg = TrainGear(s, np.array([*ga.center[:2], gb.center[2]]), ga.omega, None,
                        ga.radius if ga.radius is not None else ga.target_radius, None, "shaft", ga.shaft)
         self.gears[s] = sg
@@ -139,7 +145,8 @@ class GearTrain:
     def _parallel(self, a: str, b: str) -> None:
         ga, gb = self.gears[a], self.gears[b]
         if ga.omega != gb.omega:
-            raise GearTrainError((a, b), "angular velocity", f"on one axis they share a shaft, but omega {ga.omega} != {gb.omega}")
+            raise GearTrainError((a, b), "angular velocity",
+                                 f"on one axis they share a shaft, but omega {ga.omega} != {gb.omega}")
         self._check_depth((a, b), gb.center[2] - ga.center[2])
         for g in (ga, gb):
             if not g.fixed:
@@ -156,9 +163,16 @@ class GearTrain:
         g.teeth, g.radius = int(z), self.module * int(z) / 2
 
     # ----- sequential connection ---------------------------------------------------------------
-    def _sequential(self, a: str, b: str, parallel: list) -> list[str]:
+    def _unique(self, name: str) -> str:
+        k, out = 1, name
+        while out in self.gears:
+            k += 1
+            out = f"{name}.{k}"
+        return out
+
+    def _sequential(self, a: str, b: str, parallel: list, pair=None) -> list[str]:
         ga, gb = self.gears[a], self.gears[b]
-        pair = (parallel[0][0] if parallel else a, b)
+        pair = pair or (parallel[0][0] if parallel else a, b)
         same_way = (ga.omega > 0) == (gb.omega > 0)
         q = abs(gb.omega / ga.omega)  # r_a / r_b = |omega_b / omega_a| = q
         if ga.fixed and gb.fixed and ga.teeth * abs(ga.omega) != gb.teeth * abs(gb.omega):
@@ -239,7 +253,8 @@ class GearTrain:
         d = float(np.hypot(*(cb - ca)))
         gap = d - ra - rb
         r_t = float(np.clip(gap / (2 * n), self.r_min, self.r_max)) if n else 0.0
-        names = [f"{pair[0]}~{pair[1]}#{k + 1}" for k in range(n)]
+        stem = self._unique(f"{pair[0]}~{pair[1]}")
+        names = [f"{stem}#{k + 1}" for k in range(n)]
         links = np.array([ra + r_t] + [2 * r_t] * (n - 1) + [r_t + rb]) if n else np.array([d])
         pts = _arch(ca, cb, links, side)
         chain = [a] + names + [b]
@@ -257,16 +272,21 @@ class GearTrain:
         ga_r, gb_r = p[idx[a], R], p[idx[b], R]
         za, zb = self._end_teeth(ga, gb, ga_r, gb_r, exact_distance=d if n == 0 else None)
         if za is None:
-            raise GearTrainError(pair, "angular velocity", f"no integer teeth in [{self.min_teeth}, {self.max_teeth}] turn "
-                                                           f"{a} at {ga.omega} and {b} at {gb.omega} on module {self.module:g}")
+            raise GearTrainError(pair, "angular velocity",
+                                 f"no integer teeth in [{self.min_teeth}, {self.max_teeth}] turn {a} at {ga.omega} "
+                                 f"and {b} at {gb.omega} on module {self.module:g}")
         zs = [za] + [self._nearest_teeth(p[idx[nm], R]) for nm in names] + [zb]
-        err = None
+        err = GearTrainError(pair, "mesh", "the idlers' integer teeth cannot close the chain")
+        p2 = None
         for bump in range(3):  # idlers rounded, then one and two teeth more (a straight chain may fall short)
             zz = [zs[0]] + [min(self.max_teeth, z + bump) for z in zs[1:-1]] + [zs[-1]]
             radii = np.array([self.module * z / 2 for z in zz])
-            arch = _arch(ca, cb, np.concatenate([[radii[0] + radii[1]], radii[1:-2] + radii[2:-1],
-                                                 [radii[-2] + radii[-1]]]) if n else np.array([d]), side)
-            for start in ("solved", "arch"):  # the continuous solution; an arch if that one is too straight
+            links = radii[:-1] + radii[1:]
+            if n and links.sum() < d - 1e-9:
+                continue
+            arch = _arch(ca, cb, links if n else np.array([d]), side)
+            starts = ("arch",) if n == 1 else ("solved", "arch")  # one idler: the triangle is exact
+            for start in starts:
                 snapped = p.copy()
                 for k, nm in enumerate(chain):
                     snapped[idx[nm], R] = radii[k]
@@ -275,29 +295,30 @@ class GearTrain:
                 for (i, j, _) in step.par:  # the shaft gear follows its shaft exactly
                     snapped[j, [X, Y]] = snapped[i, [X, Y]]
                 free = np.zeros_like(step.free)
-                for nm in names:
-                    free[idx[nm], [X, Y]] = True
+                if n > 1:
+                    for nm in names:
+                        free[idx[nm], [X, Y]] = True
                 s2 = dataclasses.replace(step, p0=snapped, free=free, target=np.full(len(step.names), np.nan))
                 try:
-                    p2 = self._solve(s2, pair, omega=False)
+                    p2 = self._solve(s2, pair, omega=False, maxiter=100)
                     break
                 except GearTrainError as e:
                     err = e
-            else:
-                continue
-            break
-        else:
+            if p2 is not None:
+                break
+        if p2 is None:
             raise err
         # ---- commit: teeth, centres, exact angular velocities, meshes, shafts
-        omega = ga.omega
+        omegas = [ga.omega]
+        for k in range(1, len(chain)):
+            omegas.append(-omegas[-1] * Fraction(zz[k - 1], zz[k]))
+        if omegas[-1] != gb.omega:  # cannot happen with _end_teeth; kept as a guard
+            raise GearTrainError(pair, "angular velocity", f"{b} would turn at {omegas[-1]}, not {gb.omega}")
         for k, (nm, z) in enumerate(zip(chain, zz)):
             g = self.gears.get(nm) or new[k - 1]
-            if k:
-                omega = -omega * Fraction(zz[k - 1], z)
-            if g.role == "given" and omega != g.omega:  # cannot happen with _end_teeth; kept as a guard
-                raise GearTrainError(pair, "angular velocity", f"{nm} would turn at {omega}, not {g.omega}")
-            g.omega = omega
-            self._set_teeth(g, z) if not g.fixed else None
+            g.omega = omegas[k]
+            if not g.fixed:
+                self._set_teeth(g, z)
             g.center = np.array([p2[idx[nm], X], p2[idx[nm], Y], g.center[2]])
             self.gears[nm] = g
         for u, v in zip(chain[:-1], chain[1:]):
@@ -463,7 +484,7 @@ class GearTrain:
                      + [f"min radius {step.names[i]}" for i in rfree] + [f"max radius {step.names[i]}" for i in rfree])
         return full, obj, obj_jac, eq, eq_jac, ineq, ineq_jac, labels_eq, labels_in, nv
 
-    def _solve(self, step: _Step, pair, omega: bool = True) -> np.ndarray:
+    def _solve(self, step: _Step, pair, omega: bool = True, maxiter: int = 300) -> np.ndarray:
         """Solve one step's Problem (9); (n, 5) parameters, or GearTrainError naming the binding constraint."""
         full, obj, obj_jac, eq, eq_jac, ineq, ineq_jac, leq, lin, nv = self._functions(step, omega)
         x0 = step.p0.ravel()[step.free.ravel()]
@@ -479,7 +500,7 @@ class GearTrain:
                      **({} if fd else {"jac": lambda x: ineq_jac(x)[live_i]})}]
             cons = [c for c, k in zip(cons, (live_e, live_i)) if len(k)]
             res = minimize(obj, x0, jac=None if fd else obj_jac, constraints=cons, method="SLSQP",
-                           options={"maxiter": 300, "ftol": 1e-12})
+                           options={"maxiter": maxiter, "ftol": 1e-12})
             self.sqp_iterations += int(res.nit)
             x = res.x
         e, g = eq(x), ineq(x)

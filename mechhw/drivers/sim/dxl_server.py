@@ -1,6 +1,6 @@
 """I/O shell of the simulated Dynamixel bus: a pty that speaks Protocol 2.0.
 
-Only moves bytes: decoding is ``dxl_protocol``, behaviour is ``dxl_bus``/``servo``. A
+Only moves bytes: decoding is ``dynamixel.protocol``, behaviour is ``dxl_bus``/``servo``. A
 pty has no baud rate, so wire time is modelled here: a request is "received" when its
 last byte would have arrived (``bytes * 10 / baud`` after it was written), and each
 status packet is written out when its last byte would have been sent

@@ -390,7 +390,7 @@ class StepperDriver(CrankDriver):
         starts = np.concatenate(([0], [s.end for s in segs[:n - 1]])) / self.sync.freq
         per = 2.0 * max(self.link.mean_rtt, 0.002)
         need = float(np.max((np.arange(n) + 1) * per - starts))
-        return self.lead_s + max(0.0, need) + 2 * self.link.reply_timeout
+        return self.lead_s + max(0.0, need) + 2 * self.link.wait_s(0)
 
     def _move_to(self, phase: float, velocity_rps: float) -> None:
         self._stop_request.clear()  # this call's own lifetime (see _enable)

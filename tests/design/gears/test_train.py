@@ -73,10 +73,11 @@ def test_a_character_train_meshes_turns_exactly_and_does_not_overlap():
     assert by["head"]["shaft"] == by["input"]["shaft"]  # same axis: a parallel connection
     assert any(g["role"] == "shaft" and g["center"][2] == 10 for g in gears)  # combined: a gear on the input's shaft
     # signs decide the idler count: same direction -> odd, opposite -> even
-    idlers = lambda b: sum(1 for g in gears if g["role"] == "idler" and g["name"].endswith(tuple(f"#{k}" for k in range(9)))
-                           and g["name"].startswith(f"input~{b}"))
+    def idlers(b):
+        return sum(1 for g in gears if g["role"] == "idler" and g["name"].startswith(f"input~{b}#"))
+
     assert idlers("leg1") % 2 == 0 and idlers("leg4") % 2 == 1
-    assert idlers("leg3") % 2 == 0  # input> leg3 (omega 1) to leg3 (omega -1/2)
+    assert idlers("leg3") % 2 == 0  # from the input's shaft gear (omega 1) to leg3 (omega -1/2)
 
 
 def test_ten_gears_in_a_row_of_steps():
@@ -138,3 +139,37 @@ def test_failures_name_the_pair_and_the_constraint():
         t.connect("input", "tight")
     assert e.value.constraint == "non-intersection"
     assert "input~tight#1" not in t.gears  # a failed step adds nothing
+
+
+def test_a_second_connection_into_the_same_plane_reuses_the_shaft_gear():
+    t = GearTrain(module=1.5)
+    t.add_gear("input", [0, 0, 0], 1, target_radius=15)
+    t.add_gear("a", [10, -70, 10], F(-1, 2), target_radius=20)
+    t.add_gear("b", [-60, 30, 10], -1, target_radius=15)
+    t.connect("input", "a")
+    added = t.connect("input", "b")
+    gears = t.result()
+    check_train(gears, {"input": 1, "a": F(-1, 2), "b": -1})
+    on_input = [g for g in gears if g["shaft"] == "input"]
+    assert sorted(g["center"][2] for g in on_input) == [0.0, 10.0]  # one gear per plane on the shaft
+    assert all(not n.startswith("input>b") for n in added)
+
+
+@pytest.mark.parametrize("y_obstacle", [0.0, 8.0, -5.0])
+def test_the_chain_goes_around_a_gear_in_its_way(y_obstacle):
+    t = GearTrain(module=1.5)
+    t.add_gear("input", [0, 0, 0], 1, target_radius=15)
+    t.add_gear("leg", [100, 0, 0], -1, target_radius=15)
+    t.add_gear("obstacle", [50, y_obstacle, 0], 3, teeth=30)  # another mechanism's gear, already placed
+    t.connect("input", "leg")
+    gears = t.result()
+    by = {g["name"]: g for g in gears}
+    assert by["obstacle"]["meshes_with"] == [] and by["obstacle"]["center"] == [50, y_obstacle, 0]
+    for a, b in itertools.combinations(gears, 2):
+        d = math.dist(a["center"][:2], b["center"][:2])
+        pitch = 1.5 * (a["teeth"] + b["teeth"]) / 2
+        if b["name"] in a["meshes_with"]:
+            assert d == pytest.approx(pitch, abs=1e-6)
+        else:
+            assert d >= pitch + 2 * 1.5 + 1.0 - 1e-6  # tip circles plus the 1 mm clearance
+    assert F(by["leg"]["omega"]) == -1

@@ -1,0 +1,611 @@
+"""The articulated character (paper Sec. 1 steps 1-4): parts, pins, actuation curves, and its design.
+
+A character is drawn in the world xy plane (mm) at its drawn pose: rigid parts with an
+outline polygon (n, 2), a thickness and a mass, named points, pins joining parts, one fixed
+body part. Each actuation names a point on a part (the marker, where its curve was drawn)
+and the point where a driving mechanism is pinned to that part (``attach``, default the
+marker); its target curve is (m, 2) mm with optional phases (m,) rev (timing).
+
+Every actuated part ``B`` hangs from the body through one other part ``A``: body -H- A -K- B
+(a dyad). Pinning a mechanism's attachment point to B removes the dyad's two degrees of
+freedom, so the whole character moves with the one input. The marker's target is carried to
+the attachment point by the dyad's closed-form inverse kinematics (branch of the drawn pose),
+which gives the curve the motion database is queried with (Fig. 5 right).
+
+:func:`design` then, per actuation: queries the database, keeps the mechanisms whose gears
+lie inside the gear box (position and size; default: :func:`default_gearbox`), ranks them by
+fit plus compactness, optimizes the placed mechanism on the attachment curve, re-optimizes it
+with the marker on the character part, snaps its gears to integer teeth on the module
+(re-optimizing with the teeth fixed) and, for a timed curve, derives the non-circular pair
+that gives the timing. ``character_gears.connect`` joins every driving gear to the one input
+driver; ``character_gears.assemble`` builds the one Assembly. Lengths mm, angles rad, phases rev.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Callable
+
+import numpy as np
+
+from mechhw.design import mechanisms as mech
+from mechhw.design.assembly import Assembly, Component, Fixed, Marker, Pin, PointRef
+from mechhw.design.fit import curve_distance
+from mechhw.design.placement import Similarity, place_assembly
+from mechhw.design.synthesis import Infeasible, optimize
+from mechhw.errors import AssemblyError, InputError, MechhwError
+
+PLA_DENSITY = mech.PLA_DENSITY  # kg/mm^3
+GEARBOX_WIDTH = 3.0  # default gear box: this many curve spans wide ...
+GEARBOX_HEIGHT = 2.0  # ... this many tall ...
+GEARBOX_GAP = 0.25  # ... its top this many spans below the curve's lowest point
+COMPACT_WEIGHT = 0.02  # ranking: rms (mm) + this x mechanism extent (mm): 50 mm larger ~ 1 mm worse
+MIN_TEETH = 17
+SCALE_RANGE = (0.2, 5.0)  # placement scale of a database mechanism (it is drawn 20-80 mm across)
+
+
+class DesignError(MechhwError):
+    """A character cannot be designed: names the curve, gear pair or part and why (exit 3)."""
+
+    exit_code = 3
+
+
+# ----- the user model ------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class Part:
+    """A rigid body part: outline (n, 2) mm CCW or CW, points name -> (2,) mm, thickness mm, mass kg."""
+
+    name: str
+    outline: np.ndarray
+    points: dict
+    thickness: float = 3.0
+    mass: float | None = None  # default: PLA of the outline's area times the thickness
+    mesh: str | None = None  # the mesh file the outline came from, if any
+
+    def mass_properties(self) -> tuple[float, np.ndarray, float]:
+        """(mass kg, centroid (2,) mm, Izz about the centroid kg mm^2) of the extruded outline."""
+        x, y = self.outline[:, 0], self.outline[:, 1]
+        xn, yn = np.roll(x, -1), np.roll(y, -1)
+        cr = x * yn - xn * y
+        a = 0.5 * cr.sum()
+        if abs(a) < 1e-12:
+            c = self.outline.mean(0)
+            return float(self.mass or 0.0), c, 0.0
+        cx = ((x + xn) * cr).sum() / (6 * a)
+        cy = ((y + yn) * cr).sum() / (6 * a)
+        jo = ((x * x + x * xn + xn * xn + y * y + y * yn + yn * yn) * cr).sum() / 12.0  # polar, about origin
+        mass = self.mass if self.mass is not None else PLA_DENSITY * abs(a) * self.thickness
+        izz = mass / a * jo - mass * (cx * cx + cy * cy)
+        return float(mass), np.array([cx, cy]), float(abs(izz))
+
+
+@dataclasses.dataclass
+class Actuation:
+    """A point on a part and the closed curve (m, 2) mm it should follow (phases (m,) rev if timed)."""
+
+    name: str
+    marker: PointRef
+    attach: PointRef
+    curve: np.ndarray
+    phases: np.ndarray | None = None
+    types: tuple | None = None  # mechanism types to choose from (default: the database's)
+
+    @property
+    def timed(self) -> bool:
+        return self.phases is not None
+
+
+@dataclasses.dataclass
+class GearBox:
+    """Axis-aligned region (mm) every mechanism's gears and ground pivots must lie in."""
+
+    center: np.ndarray  # (2,)
+    size: np.ndarray  # (2,) width, height
+
+    @property
+    def lo(self) -> np.ndarray:
+        return self.center - self.size / 2
+
+    @property
+    def hi(self) -> np.ndarray:
+        return self.center + self.size / 2
+
+    def excess(self, centres: np.ndarray, radii: np.ndarray) -> float:
+        """How far (mm) the worst of the discs (k, 2), (k,) leaves the box (<= 0: all inside)."""
+        out = np.maximum(self.lo - (centres - radii[:, None]), (centres + radii[:, None]) - self.hi)
+        return float(out.max())
+
+
+@dataclasses.dataclass
+class Character:
+    """An articulated character to animate. ``source`` (the file) and ``fields`` (object -> file
+    field) let errors name where a problem was written."""
+
+    name: str
+    parts: list
+    pins: list  # Pin between part points
+    body: str
+    actuations: list
+    input: np.ndarray  # (2,) mm, the input driver's axis
+    gearbox: GearBox | None = None
+    module: float = 1.5
+    input_teeth: int = 20
+    face_width: float = 5.0  # mm between gear planes
+    print_profile: object = None
+    time_limit: float = 6.0  # s of optimization per curve
+    source: str = "<character>"
+
+    def part(self, name: str) -> Part:
+        for p in self.parts:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+
+@dataclasses.dataclass
+class Chain:
+    """body -H- A -K- B: world points (2,) mm of the drawn pose and the two parts' names."""
+
+    a: str
+    b: str
+    H: np.ndarray
+    K: np.ndarray
+    body_point: str  # name of H on the body
+    a_pins: tuple  # (point of A at H, point of A at K)
+    b_pin: str  # point of B at K
+
+
+def default_gearbox(curve: np.ndarray) -> GearBox:
+    """The gear box used when a character gives none: GEARBOX_WIDTH x GEARBOX_HEIGHT curve spans,
+    centred under the curve with its top GEARBOX_GAP spans below the curve's lowest point."""
+    c = np.asarray(curve, float)
+    span = float(np.max(np.ptp(c, axis=0)))
+    cx = 0.5 * (c[:, 0].min() + c[:, 0].max())
+    top = c[:, 1].min() - GEARBOX_GAP * span
+    return GearBox(np.array([cx, top - GEARBOX_HEIGHT * span / 2]), np.array([GEARBOX_WIDTH, GEARBOX_HEIGHT]) * span)
+
+
+# ----- validation and the dyads ---------------------------------------------------------------------------
+def _fail(ch: Character, field: str, msg: str):
+    raise InputError(ch.source, field, msg)
+
+
+def chains(ch: Character) -> list[Chain]:
+    """The dyad of every actuation (InputError naming the part or point that breaks the rules)."""
+    names = [p.name for p in ch.parts]
+    if ch.body not in names:
+        _fail(ch, "body", f"no part named {ch.body!r} (parts: {', '.join(names)})")
+    for k, pin in enumerate(ch.pins):
+        for side, ref in (("a", pin.a), ("b", pin.b)):
+            _point(ch, ref, f"pins[{k}].{side}")
+        pa, pb = _point(ch, pin.a, ""), _point(ch, pin.b, "")
+        if np.hypot(*(pa - pb)) > 1e-6 * max(1.0, np.abs(pa).max()):
+            _fail(ch, f"pins[{k}]", f"{pin.a} at {pa.round(3).tolist()} and {pin.b} at {pb.round(3).tolist()} "
+                                     "must be the same point in the drawn pose")
+    of = {n: [] for n in names}
+    for k, pin in enumerate(ch.pins):
+        if pin.a.component == pin.b.component:
+            _fail(ch, f"pins[{k}]", f"joins part {pin.a.component!r} to itself")
+        of[pin.a.component].append((pin.a.point, pin.b))
+        of[pin.b.component].append((pin.b.point, pin.a))
+    out, used = [], {ch.body}
+    for k, act in enumerate(ch.actuations):
+        w = f"actuations[{k}]"
+        _point(ch, act.marker, f"{w}.point")
+        _point(ch, act.attach, f"{w}.attach")
+        b = act.attach.component
+        if act.marker.component != b:
+            _fail(ch, f"{w}.point", f"must be on the part the mechanism is pinned to ({b!r}), got {act.marker}")
+        if b == ch.body:
+            _fail(ch, f"{w}.attach", f"is on the fixed body {b!r}: it cannot move")
+        if b in used:
+            _fail(ch, f"{w}.attach", f"part {b!r} is already moved by another actuation")
+        pins_b = of[b]
+        if len(pins_b) != 1 or pins_b[0][1].component == ch.body:
+            _fail(ch, f"{w}.attach", f"part {b!r} must hang from the body through one other part "
+                                     f"(body - A - {b}); it has {len(pins_b)} pin(s)"
+                                     + (" to the body itself (1 degree of freedom)" if pins_b and
+                                        pins_b[0][1].component == ch.body else ""))
+        kb, ka = pins_b[0]
+        a = ka.component
+        to_body = [(pa, o) for pa, o in of[a] if o.component == ch.body]
+        if a in used or len(of[a]) != 2 or len(to_body) != 1:
+            _fail(ch, f"{w}.attach", f"part {a!r} (between the body and {b!r}) must have exactly two pins, one to "
+                                     f"the body {ch.body!r} and one to {b!r}")
+        used |= {a, b}
+        out.append(Chain(a, b, _point(ch, to_body[0][1], ""), _point(ch, ka, ""), to_body[0][1].point,
+                         (to_body[0][0], ka.point), kb))
+    free = [n for n in names if n not in used]
+    if free:
+        _fail(ch, "parts", f"part {free[0]!r} is moved by no actuation (it would swing freely)")
+    if not ch.actuations:
+        _fail(ch, "actuations", "give at least one actuation (a point and its curve)")
+    return out
+
+
+def _point(ch: Character, ref: PointRef, field: str) -> np.ndarray:
+    try:
+        part = ch.part(ref.component)
+    except KeyError:
+        _fail(ch, field, f"no part named {ref.component!r} (parts: {', '.join(p.name for p in ch.parts)})")
+    if ref.point not in part.points:
+        _fail(ch, field, f"part {ref.component!r} has no point {ref.point!r} (points: {', '.join(part.points)})")
+    return np.asarray(part.points[ref.point], float)
+
+
+def _branch(H, K, X) -> float:
+    d1, d2 = K - H, X - H
+    return 1.0 if d1[0] * d2[1] - d1[1] * d2[0] >= 0 else -1.0
+
+
+def dyad_ik(H, K, X0, Q0, target, what: str = "curve") -> np.ndarray:
+    """Attachment positions (m, 2) mm that put the marker (drawn at X0 on B) at ``target`` (m, 2),
+    for the dyad H (fixed) -> K (A-B pin) with B carrying X0 and Q0; DesignError if out of reach."""
+    H, K, X0, Q0 = (np.asarray(v, float) for v in (H, K, X0, Q0))
+    x = np.asarray(target, float)
+    l1, l2 = np.hypot(*(K - H)), np.hypot(*(X0 - K))
+    d = np.hypot(*(x - H).T)
+    bad = (d > l1 + l2) | (d < abs(l1 - l2))
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise InputError(what, f"point {j + 1}", f"({x[j, 0]:.1f}, {x[j, 1]:.1f}) is {d[j]:.1f} mm from the pivot at "
+                                                 f"({H[0]:.1f}, {H[1]:.1f}); the parts reach only {abs(l1 - l2):.1f} "
+                                                 f"to {l1 + l2:.1f} mm")
+    s = _branch(H, K, X0)
+    e = (x - H) / d[:, None]
+    along = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
+    h = np.sqrt(np.maximum(l1 ** 2 - along ** 2, 0.0))
+    Kt = H + along[:, None] * e - s * h[:, None] * np.stack([-e[:, 1], e[:, 0]], 1)
+    if _branch(H, K, X0) != _branch(H, Kt[0], x[0]):  # the other side of the line H-X
+        Kt = H + along[:, None] * e + s * h[:, None] * np.stack([-e[:, 1], e[:, 0]], 1)
+    ang = np.arctan2(*(x - Kt).T[::-1]) - np.arctan2(*(X0 - K)[::-1])
+    c, sn = np.cos(ang), np.sin(ang)
+    q = Q0 - K
+    return Kt + np.stack([c * q[0] - sn * q[1], sn * q[0] + c * q[1]], 1)
+
+
+# ----- builders: a placed mechanism, alone or pinned to its dyad -------------------------------------------
+def _split(theta, P):
+    return theta[:P], Similarity.from_vector(theta[P:P + 4], 2)
+
+
+def _lift(v, z=0.0) -> np.ndarray:
+    return np.array([v[0], v[1], z], float)
+
+
+def mechanism_builder(type_name: str, prefix: str, z: float = 0.0, fixed: dict | None = None) -> Callable:
+    """theta -> the placed Assembly of a database type, components named ``prefix_<name>`` at height z.
+
+    theta = [free parameters, log scale, angle, tx, ty]; ``fixed`` maps a parameter index to a world
+    length (mm) it keeps: the parameter is that length over the placement scale (snapped gears)."""
+    mt = mech.get(type_name)
+    fixed = dict(fixed or {})
+    free = [i for i in range(mt.nparams) if i not in fixed]
+
+    def full(theta):
+        theta = np.asarray(theta, float)
+        s = float(np.exp(theta[len(free)]))
+        p = np.empty(mt.nparams)
+        p[free] = theta[:len(free)]
+        for i, w in fixed.items():
+            p[i] = w / s
+        return p, Similarity.from_vector(theta[len(free):len(free) + 4], 2)
+
+    def build(theta):
+        p, sim = full(theta)
+        asm = place_assembly(mt.build_fn(p), sim)
+        return _rename(asm, prefix, z)
+
+    build.full = full
+    build.free = free
+    return build
+
+
+def _rename(asm: Assembly, prefix: str, z: float) -> Assembly:
+    from mechhw.design.kinds import kind_of
+
+    def comp(n):
+        return f"{prefix}_{n}"
+
+    def point(r):
+        return PointRef(comp(r.component), r.point)
+
+    comps = [dataclasses.replace(c, name=comp(c.name), position=c.position + np.array([0, 0, z])) for c in asm.components]
+    conns = [kind_of(c).rename(c, point, comp) for c in asm.connections]
+    marks = [Marker(m.name, point(m.point)) for m in asm.markers]
+    return Assembly(asm.name, comps, conns, marks, gravity=asm.gravity)
+
+
+def part_component(part: Part, extra: dict | None = None) -> Component:
+    """The Component of a character part: its points (z = 0 unless ``extra`` gives others) and mass."""
+    mass, com, izz = part.mass_properties()
+    pts = {k: _lift(v) for k, v in part.points.items()}
+    pts.update(extra or {})
+    return Component(part.name, points=pts, mass=mass, com=_lift(com), inertia=np.array([0.0, 0.0, izz]))
+
+
+def chain_builder(ch: Character, chain: Chain, act: Actuation, mbuild: Callable, z: float = 0.0) -> Callable:
+    """theta -> the placed mechanism pinned to its dyad, with the actuation's marker on part B."""
+    body = Component(f"{act.name}_body", points={chain.body_point: _lift(chain.H)}, fixed=True)
+    A = part_component(ch.part(chain.a))
+    B = part_component(ch.part(chain.b), {act.attach.point: _lift(ch.part(chain.b).points[act.attach.point], z)})
+    prefix = act.name
+
+    def build(theta):
+        m = mbuild(theta)
+        mk = m.markers[0].point
+        conns = list(m.connections) + [
+            Pin(PointRef(body.name, chain.body_point), PointRef(A.name, chain.a_pins[0])),
+            Pin(PointRef(A.name, chain.a_pins[1]), PointRef(B.name, chain.b_pin)),
+            Pin(mk, PointRef(B.name, act.attach.point))]
+        return Assembly(f"{prefix}_chain", m.components + [body, A, B], conns,
+                        [Marker(act.name, act.marker)], gravity=m.gravity)
+
+    return build
+
+
+def gear_discs(type_name: str, p, sim: Similarity, module: float) -> tuple[np.ndarray, np.ndarray]:
+    """World centres (k, 2) and tip radii (k,) mm of a placed geared type's gears (and its idler room)."""
+    mt = mech.get(type_name)
+    d, phi = p[0], p[1]
+    O2 = d * np.array([np.cos(phi), np.sin(phi)])
+    r1, r2 = mech.pitch_radii(mt.gear_ratio, d)
+    cs, rs = [np.zeros(2), O2], [r1, r2]
+    if mt.gear_ratio > 0:
+        cs.append(O2 * (r1 + d / 6) / d)
+        rs.append(d / 6)
+    return sim.apply(np.array(cs)), sim.scale * np.array(rs) + module
+
+
+# ----- per-curve design -------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class CurveDesign:
+    """One actuation's mechanism: its type, parameters (full, mechanism frame), placement, gears and errors."""
+
+    actuation: Actuation
+    chain: Chain
+    type: str
+    params: np.ndarray
+    similarity: Similarity
+    teeth: tuple  # (z1, z2) or (z1, z2, z_idler)
+    gears: dict  # name -> (centre (2,), teeth)
+    layer: int
+    rms: float  # mm, marker to target (point-to-curve), after the snap
+    max_error: float
+    rms_before_snap: float
+    seconds: float
+    candidates: int  # database matches with their gears in the box
+    extent: np.ndarray  # (4,) placed mechanism bounding box over the cycle
+    gearbox: GearBox
+    profile: object = None  # PhaseProfile of the timing pair (timed curves)
+    phase0: float = 0.0  # mechanism phase (rev) at input phase 0, timed curves
+    timed_rms: float | None = None
+
+
+def _theta(p, sim):
+    return np.concatenate([p, sim.to_vector()])
+
+
+def _feasible(type_name, box, module, full):
+    mt = mech.get(type_name)
+
+    def check(theta):
+        p, sim = full(theta)
+        if not SCALE_RANGE[0] <= sim.scale <= SCALE_RANGE[1]:
+            return f"placement scale {sim.scale:.3g} outside {SCALE_RANGE}"
+        r = mt.check(p)
+        if r:
+            return r
+        need = min_distance(type_name, module)
+        if sim.scale * p[0] < need:
+            return f"gear shafts {sim.scale * p[0]:.1f} mm apart, under the {need:.1f} mm that {MIN_TEETH}-tooth gears need"
+        c, rad = gear_discs(type_name, p, sim, module)
+        ex = box.excess(c, rad)
+        return f"a gear leaves the gear box by {ex:.1f} mm" if ex > 0 else None
+
+    return check
+
+
+def _extents(type_name: str, P, sims) -> np.ndarray:
+    from mechhw.design.database import swept_points
+
+    mt = mech.get(type_name)
+    pts = swept_points([mt.build_fn(p) for p in P])
+    out = np.full((len(P), 4), np.nan)
+    for i, (q, sim) in enumerate(zip(pts, sims)):
+        w = sim.apply(q)
+        if np.isfinite(w).all():
+            out[i] = np.concatenate([w.min(0), w.max(0)])
+    return out
+
+
+def _opt(build, theta, target, feasible, marker, iters, limit):
+    lo = np.full(len(theta), -np.inf)
+    hi = np.full(len(theta), np.inf)
+    return optimize(build, theta, lo, hi, target, marker=marker, timing=False, feasible=feasible,
+                    transform=False, maxiter=iters, outer=2, time_limit=limit, method="trf")
+
+
+def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0, pool: int = 40,
+                 refine: int = 2, clock=time.perf_counter) -> CurveDesign:
+    """Query, place in the gear box, optimize on the attachment curve, re-optimize on the character,
+    snap the gears to teeth: one actuation's mechanism (DesignError naming the curve if none fits)."""
+    from mechhw.design import database
+
+    t0 = clock()
+    part = ch.part(chain.b)
+    Q = dyad_ik(chain.H, chain.K, part.points[act.marker.point], part.points[act.attach.point], act.curve,
+                what=f"{ch.source}: actuation {act.name!r}")
+    box = ch.gearbox or default_gearbox(Q)
+    types = list(act.types) if act.types else None
+    matches = database.query(db, Q, k=pool, anchor=box.center, types=types, per_type=max(4, pool // 8),
+                             both_directions=not act.timed)
+    ok = []
+    worst = np.inf
+    for m in matches:
+        c, rad = gear_discs(m.type, m.params, m.similarity, ch.module)
+        ex = box.excess(c, rad)
+        worst = min(worst, ex)
+        if (ex <= 0 and SCALE_RANGE[0] <= m.similarity.scale <= SCALE_RANGE[1]
+                and m.similarity.scale * m.params[0] >= min_distance(m.type, ch.module)):
+            ok.append(m)
+    if not ok:
+        raise DesignError(f"actuation {act.name!r}: none of the {len(matches)} closest database mechanisms has its "
+                          f"gears inside the gear box {_box_text(box)} (the best leaves it by {worst:.1f} mm): make "
+                          "the gear box larger or move it nearer the curve")
+    by_type: dict = {}
+    for m in ok:
+        by_type.setdefault(m.type, []).append(m)
+    for t, ms in by_type.items():
+        for m, e in zip(ms, _extents(t, [m.params for m in ms], [m.similarity for m in ms])):
+            m.extent = e
+    ok = [m for m in ok if m.extent is not None and np.isfinite(m.extent).all()]
+    ok.sort(key=lambda m: m.rms + COMPACT_WEIGHT * float(np.max(m.extent[2:] - m.extent[:2])))
+    best, best_score = None, np.inf
+    budget = ch.time_limit
+    for m in ok[:refine]:
+        build = mechanism_builder(m.type, act.name)
+        th0 = _theta(m.params, m.similarity)
+        feas = _feasible(m.type, box, ch.module, build.full)
+        if feas(th0):
+            continue
+        try:
+            r = _opt(build, th0, Q, feas, "P", 12, 0.25 * budget / refine)
+        except (AssemblyError, Infeasible):
+            continue
+        p, sim = build.full(r.params)
+        ext = _extents(m.type, [p], [sim])[0]
+        score = r.rms + COMPACT_WEIGHT * float(np.max(ext[2:] - ext[:2])) if np.isfinite(ext).all() else np.inf
+        if score < best_score:
+            best, best_score = (m.type, r.params), score
+    if best is None:
+        raise DesignError(f"actuation {act.name!r}: no mechanism could be fitted to its curve with its gears in the "
+                          f"gear box {_box_text(box)}")
+    type_name, th = best
+    mbuild = mechanism_builder(type_name, act.name, z=layer * ch.face_width)
+    cbuild = chain_builder(ch, chain, act, mbuild, z=layer * ch.face_width)
+    feas = _feasible(type_name, box, ch.module, mbuild.full)
+    left = max(0.5, budget - (clock() - t0))
+    r2 = _opt(cbuild, th, act.curve, feas, act.name, 12, 0.5 * left)
+    # snap the gears to integer teeth on the module; the world shaft distance is then fixed
+    p, sim = mbuild.full(r2.params)
+    mt = mech.get(type_name)
+    teeth, dist = snap_teeth(mt.gear_ratio, sim.scale * p[0], sim.scale * mech.pitch_radii(mt.gear_ratio, p[0])[0],
+                             ch.module)
+    fbuild = mechanism_builder(type_name, act.name, z=layer * ch.face_width, fixed={0: dist})
+    fcb = chain_builder(ch, chain, act, fbuild, z=layer * ch.face_width)
+    th_f = np.concatenate([np.delete(p, 0), sim.to_vector()])
+    ffeas = _feasible(type_name, box, ch.module, fbuild.full)
+    if ffeas(th_f):
+        raise DesignError(f"actuation {act.name!r}: with its gears snapped to {teeth} teeth the mechanism "
+                          f"{type_name} {ffeas(th_f)}")
+    left = max(0.5, budget - (clock() - t0))
+    r3 = _opt(fcb, th_f, act.curve, ffeas, act.name, 10, left)
+    p, sim = fbuild.full(r3.params)
+    ext = _extents(type_name, [p], [sim])[0]
+    cd = CurveDesign(act, chain, type_name, p, sim, teeth, {}, layer, r3.rms, r3.max_error, r2.rms,
+                     clock() - t0, len(ok), ext, box)
+    cd.gears = mechanism_gears(cd, ch.module)
+    if act.timed:
+        timing_profile(cd, r3.phases)
+    return cd
+
+
+def _box_text(box: GearBox) -> str:
+    return (f"{box.size[0]:.0f} x {box.size[1]:.0f} mm at ({box.center[0]:.0f}, {box.center[1]:.0f})")
+
+
+def snap_teeth(ratio: float, distance: float, r1: float, module: float) -> tuple[tuple, float]:
+    """Teeth of a mechanism's gears for omega2/omega1 = ratio (exact) near pitch radius r1 (mm) at
+    shaft distance (mm), and the shaft distance they need: (z1, z2), m (z1 + z2) / 2 for a direct
+    pair (negative ratio); (z1, z2, z_idler) and the unchanged distance with an idler (positive)."""
+    from fractions import Fraction
+
+    from mechhw.design.gears.involute import idler_teeth
+
+    q = Fraction(abs(ratio)).limit_denominator(100)  # r1 / r2 = |ratio|: z1 = k num, z2 = k den
+    P, Q = q.numerator, q.denominator
+    k_min = -(-MIN_TEETH // min(P, Q))
+    if ratio < 0:
+        k = max(k_min, round(2 * distance / (module * (P + Q))))
+        return (k * P, k * Q), module * k * (P + Q) / 2
+    k = max(k_min, round(2 * r1 / (module * P)))
+    for _ in range(200):
+        z1, z2 = k * P, k * Q
+        if distance > module * (z1 + z2) / 2 + 2 * module + 1.0:
+            z3 = idler_teeth((0, 0), z1, (distance, 0), z2, module, MIN_TEETH)
+            return (z1, z2, z3), distance
+        k -= 1
+        if k < k_min:
+            break
+    raise DesignError(f"gear pair of ratio {ratio:+g}: shafts {distance:.1f} mm apart leave no room for "
+                      f"gears of {MIN_TEETH}+ teeth and an idler on module {module:g} mm")
+
+
+def min_distance(type_name: str, module: float) -> float:
+    """Smallest world shaft distance (mm) of a geared type whose gears have MIN_TEETH or more."""
+    from fractions import Fraction
+
+    ratio = mech.get(type_name).gear_ratio
+    q = Fraction(abs(ratio)).limit_denominator(100)
+    k = -(-MIN_TEETH // min(q.numerator, q.denominator))
+    d = module * k * (q.numerator + q.denominator) / 2
+    return d if ratio < 0 else d + 2 * module + 1.0 + module * MIN_TEETH
+
+
+def mechanism_gears(cd: CurveDesign, module: float) -> dict:
+    """name -> (world centre (2,), teeth) of a designed mechanism's gears (idler included)."""
+    from mechhw.design.gears.involute import idler_position
+
+    d, phi = cd.params[0], cd.params[1]
+    c1 = cd.similarity.apply(np.zeros(2))
+    c2 = cd.similarity.apply(d * np.array([np.cos(phi), np.sin(phi)]))
+    n = cd.actuation.name
+    out = {f"{n}_gear1": (c1, cd.teeth[0]), f"{n}_gear2": (c2, cd.teeth[1])}
+    if len(cd.teeth) == 3:
+        r1, r2, r3 = (module * z / 2 for z in cd.teeth)
+        out[f"{n}_idler"] = (idler_position(c1, r1, c2, r2, r3, side=1), cd.teeth[2])
+    return out
+
+
+def timing_profile(cd: CurveDesign, phases) -> None:
+    """The phase profile input -> mechanism phase that meets the curve's timing (sets cd.profile, cd.phase0).
+
+    ``phases`` (m,) rev: the mechanism phase of each target point from the untimed fit."""
+    from mechhw.design.gears.noncircular import PhaseProfile
+    from mechhw.errors import ProfileError
+
+    act = cd.actuation
+    t = np.mod(np.asarray(act.phases, float), 1.0)
+    order = np.argsort(t, kind="stable")
+    t, u = t[order], np.unwrap(2 * np.pi * np.asarray(phases, float)[order]) / (2 * np.pi)
+    if u[-1] < u[0]:
+        raise DesignError(f"actuation {act.name!r}: the fitted mechanism passes the curve's points against "
+                          "their timing order; cannot time it with a gear pair")
+    g = u - t  # periodic part (the fit's phases wrap once per cycle)
+    g0 = np.interp(0.0, np.concatenate([t - 1, t, t + 1]), np.concatenate([g, g, g]))
+    keep = (t > 1e-3) & (t < 1 - 1e-3)
+    try:
+        cd.profile = PhaseProfile(t[keep], t[keep] + g[keep] - g0)
+    except ProfileError as e:
+        raise DesignError(f"actuation {act.name!r}: its timing needs a phase profile that {e.message}") from None
+    cd.phase0 = float(g0)
+
+
+def place_layers(designs: list, module: float) -> None:
+    """Give each mechanism the lowest layer (0, 1, ...) where its gears overlap no other mechanism's."""
+    for i, cd in enumerate(designs):
+        mine = list(cd.gears.values())
+        layer = 0
+        while any(_overlap(mine, list(o.gears.values()), module) for o in designs[:i] if o.layer == layer):
+            layer += 1
+        cd.layer = layer
+
+
+def _overlap(a, b, module) -> bool:
+    for ca, za in a:
+        for cb, zb in b:
+            if np.hypot(*(ca - cb)) < module * (za + zb) / 2 + 2 * module + 1.0:
+                return True
+    return False

@@ -1,0 +1,295 @@
+"""A designed character's drive train and its one Assembly (paper Sec. 1 step 4, Sec. 6.1).
+
+Planes (z, mm; ``h`` = the character's face width): the mechanisms at ``layer * h`` (layer 0, 1,
+... so that no two mechanisms' gears overlap), the gear train at ``-h``, non-circular timing
+pairs at ``-2h`` and below. Every driving gear (a mechanism's gear 1) turns at +1 rev per input
+rev: it is joined to the train by a shaft gear on its own axis in the train plane, meshing through
+idlers with the input gear or with an earlier mechanism's shaft gear (``gears.train.GearTrain``,
+nearest first). A timed curve's gear 1 instead sits on the shaft of the output gear of a
+non-circular pair whose driver turns at -1 on an auxiliary shaft of the train, so the mechanism
+runs at phase ``phase0 + f(t)``. In the assembly that output gear's Phase connection refers to
+the input gear (the file form of a profile is an increasing map; its physical mate turns the other
+way), with ``meshes_with`` in the gear list naming the real contact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from mechhw.design import mechanisms as mech
+from mechhw.design.assembly import Assembly, Component, Driver, Fixed, Marker, Phase, Pin, PointRef
+from mechhw.design.character import (
+    Character,
+    CurveDesign,
+    DesignError,
+    chains,
+    design_curve,
+    mechanism_builder,
+    part_component,
+    place_layers,
+)
+from mechhw.errors import GearError
+
+NC_DISTANCE_TEETH = 48  # a timing pair's centre distance: that many modules / 2 (two ~24-tooth gears)
+
+
+@dataclasses.dataclass
+class Design:
+    """A designed character: per-curve mechanisms, every gear (dicts as in design.json), one Assembly."""
+
+    character: Character
+    curves: list  # CurveDesign per actuation
+    gears: list  # dicts: name, teeth, module, center, axis, meshes_with, shaft, omega, role, radius
+    assembly: Assembly
+    seconds: dict  # stage -> s
+
+
+def _disc(name, centre, radius, z, mass_scale=1.0) -> Component:
+    m = float(mech.PLA_DENSITY * mech.GEAR_THICKNESS * math.pi * radius ** 2)
+    return Component(name, points={"O": np.zeros(3), "pitch": np.array([radius, 0.0, 0.0])},
+                     position=np.array([centre[0], centre[1], z], float), mass=m, com=np.zeros(3),
+                     inertia=m * radius ** 2 * np.array([0.25, 0.25, 0.5]))
+
+
+def _safe(name: str) -> str:
+    if "~" in name:
+        left, rest = name.split("~", 1)
+        return f"{_safe(left)}_idler{rest.rsplit('#', 1)[-1]}"
+    return name.replace(">", "_to_")
+
+
+def _nc_pair(cd: CurveDesign, module: float):
+    from mechhw.design.gears.noncircular import NoncircularPair
+    from mechhw.errors import ProfileError
+
+    A = module * NC_DISTANCE_TEETH / 2
+    pair = NoncircularPair(cd.profile, A)
+    try:
+        n, m = pair.fit_teeth(module=module)
+    except ProfileError as e:
+        raise DesignError(f"actuation {cd.actuation.name!r}: its timing pair cannot be made: {e}") from None
+    r1, r2 = pair.radii(np.linspace(0, 1, 721))
+    return pair, n, m, float(r1.max()), float(r2.max())
+
+
+def connect(ch: Character, designs: list) -> tuple[list, dict]:
+    """Gear train from the input to every driving gear: (gear dicts, timing pairs by actuation)."""
+    from mechhw.design.gears.train import GearTrain
+    from mechhw.errors import GearTrainError
+
+    h, m = ch.face_width, ch.module
+    zt = -h
+    gt = GearTrain(module=m, face_width=h, min_teeth=17, clearance=1.0)
+    gt.add_gear("input", (*ch.input, zt), 1, teeth=ch.input_teeth)
+    hubs = ["input"]
+    timing, nc_planes = {}, []
+    order = sorted(designs, key=lambda cd: float(np.hypot(*(cd.gears[f"{cd.actuation.name}_gear1"][0] - ch.input))))
+    for cd in order:
+        a = cd.actuation.name
+        c1, z1 = cd.gears[f"{a}_gear1"]
+        if cd.profile is None:
+            g = f"{a}_gear1"
+            gt.add_gear(g, (*c1, cd.layer * h), 1, teeth=z1)
+            omega = 1
+        else:  # timing: the driver of the non-circular pair on an auxiliary shaft turning at -1
+            pair, n, mnc, r1max, r2max = _nc_pair(cd, m)
+            g = f"{a}_timing_shaft"
+            aux = _aux_position(c1, pair.distance, gt, ch.input)
+            gt.add_gear(g, (*aux, zt), -1, target_radius=m * ch.input_teeth / 2)
+            k = 0
+            while any(_nc_clash(aux, c1, r1max, r2max, o, mnc) for o in nc_planes if o[0] == k):
+                k += 1
+            nc_planes.append((k, aux, c1, r1max, r2max))
+            timing[a] = dict(pair=pair, teeth=n, module=mnc, driver_xy=aux, z=-2 * h - k * h, driver_shaft=g)
+            omega = -1
+        last = None
+        for hub in sorted(hubs, key=lambda n: float(np.hypot(*(gt.gears[n].center[:2] - gt.gears[g].center[:2])))):
+            try:
+                gt.connect(g, hub)
+                break
+            except (GearTrainError, GearError) as e:
+                last = e
+        else:
+            raise DesignError(f"actuation {a!r}: its driving gear cannot be connected to the input: {last}")
+        if omega == 1:
+            hubs.append(f"{g}>{hub}")
+    gears = gt.result()
+    ren = {gd["name"]: _safe(gd["name"]) for gd in gears}
+    for gd in gears:
+        gd["name"] = ren[gd["name"]]
+        gd["meshes_with"] = [ren[x] for x in gd["meshes_with"]]
+        gd["shaft"] = ren.get(gd["shaft"], gd["shaft"])
+        gd["role"] = "input" if gd["name"] == "input" else ("driving" if gd["name"].endswith("_gear1") else gd["role"])
+    for t in timing.values():
+        t["driver_shaft"] = ren[t["driver_shaft"]]
+    return gears, timing
+
+
+def _aux_position(c1, dist, gt, inp) -> np.ndarray:
+    """The timing driver's axis: ``dist`` from gear 1's axis, in the direction (of 16) farthest from
+    every gear already in the train, preferring the input's side."""
+    others = [g.center[:2] for g in gt.gears.values()]
+    best, score = None, -np.inf
+    for ang in np.arange(16) * np.pi / 8:
+        p = c1 + dist * np.array([np.cos(ang), np.sin(ang)])
+        s = min((float(np.hypot(*(p - o))) for o in others), default=1e9) - 1e-3 * float(np.hypot(*(p - inp)))
+        if s > score:
+            best, score = p, s
+    return best
+
+
+def _nc_clash(aux, c1, r1, r2, other, module) -> bool:
+    _, aux2, c2, s1, s2 = other
+    discs = [(aux, r1), (c1, r2)]
+    for ca, ra in discs:
+        for cb, rb in ((aux2, s1), (c2, s2)):
+            if np.hypot(*(ca - cb)) < ra + rb + 2 * module + 1.0:
+                return True
+    return False
+
+
+def mechanism_gear_dicts(ch: Character, cd: CurveDesign) -> list:
+    """design.json entries of a mechanism's own gears (gear 1, gear 2, and the idler of a positive ratio)."""
+    a, m, z = cd.actuation.name, ch.module, cd.layer * ch.face_width
+    ratio = mech.get(cd.type).gear_ratio
+    names = [f"{a}_gear1", f"{a}_gear2"] + ([f"{a}_idler"] if len(cd.teeth) == 3 else [])
+    mesh = {names[0]: [names[2] if len(names) == 3 else names[1]], names[1]: [names[2] if len(names) == 3 else names[0]]}
+    if len(names) == 3:
+        mesh[names[2]] = [names[0], names[1]]
+    omega = {names[0]: "1", names[1]: f"{ratio:g}"}
+    if len(names) == 3:
+        omega[names[2]] = f"-{cd.teeth[0]}/{cd.teeth[2]}"
+    out = []
+    for n in names:
+        c, zz = cd.gears[n]
+        out.append({"name": n, "teeth": int(zz), "module": m, "center": [float(c[0]), float(c[1]), z],
+                    "axis": [0.0, 0.0, 1.0], "meshes_with": mesh[n], "shaft": n, "omega": omega[n],
+                    "radius": m * zz / 2, "role": "mechanism"})
+    return out
+
+
+def assemble(ch: Character, designs: list, train: list, timing: dict) -> tuple[Assembly, list]:
+    """The whole character as one Assembly (one Driver, on the input gear) and the full gear list."""
+    body = ch.part(ch.body)
+    comps = [dataclasses.replace(part_component(body), fixed=True)]
+    conns, markers = [], []
+    gears = [dict(g) for g in train]
+    by_name = {g["name"]: g for g in gears}
+    for cd in designs:
+        a, chain, z = cd.actuation.name, cd.chain, cd.layer * ch.face_width
+        fixed = {0: cd.params[0] * cd.similarity.scale}
+        mb = mechanism_builder(cd.type, a, z=z, fixed=fixed)
+        asm = mb(np.concatenate([np.delete(cd.params, 0), cd.similarity.to_vector()]))
+        drv = next(c for c in asm.connections if type(c) is Driver)
+        conns += [c for c in asm.connections if type(c) is not Driver]
+        comps += [_with_teeth(c, cd, ch.module) for c in asm.components]
+        A = part_component(ch.part(chain.a))
+        B = part_component(ch.part(chain.b), {cd.actuation.attach.point:
+                                              np.array([*ch.part(chain.b).points[cd.actuation.attach.point], z])})
+        comps += [A, B]
+        conns += [Pin(PointRef(body.name, chain.body_point), PointRef(A.name, chain.a_pins[0])),
+                  Pin(PointRef(A.name, chain.a_pins[1]), PointRef(B.name, chain.b_pin)),
+                  Pin(asm.markers[0].point, PointRef(B.name, cd.actuation.attach.point))]
+        markers.append(Marker(a, cd.actuation.marker))
+        g1 = f"{a}_gear1"
+        mine = mechanism_gear_dicts(ch, cd)
+        if len(cd.teeth) == 3:  # the idler of a positive ratio
+            c3, z3 = cd.gears[f"{a}_idler"]
+            comps.append(_disc(f"{a}_idler", c3, ch.module * z3 / 2, z))
+            conns += [Fixed(f"{a}_idler", free_phase=True), Phase(f"{a}_idler", g1, ratio=-cd.teeth[0] / z3)]
+        if a in timing:
+            t = timing[a]
+            n1, n2 = f"{a}_timing_driver", f"{a}_timing_output"
+            r = t["pair"].radii(0.0)
+            comps += [_disc(n1, t["driver_xy"], float(r[0]), t["z"]), _disc(n2, cd.gears[g1][0], float(r[1]), t["z"])]
+            conns += [Fixed(n1, free_phase=True), Fixed(n2, free_phase=True),
+                      Phase(n1, t["driver_shaft"], ratio=1.0),
+                      Phase(n2, "input", ratio=1.0, offset=2 * np.pi * cd.phase0, profile=cd.profile.radians),
+                      Phase(g1, n2, ratio=1.0, offset=drv.offset)]
+            for n, xy, other, shaft in ((n1, t["driver_xy"], n2, t["driver_shaft"]), (n2, cd.gears[g1][0], n1, g1)):
+                mine.append({"name": n, "teeth": int(t["teeth"]), "module": float(t["module"]),
+                             "center": [float(xy[0]), float(xy[1]), float(t["z"])], "axis": [0.0, 0.0, 1.0],
+                             "meshes_with": [other], "shaft": shaft, "omega": "profile", "role": "timing",
+                             "noncircular": True, "distance": t["pair"].distance})
+        else:
+            src = next(g["name"] for g in gears if g["role"] == "shaft" and g["shaft"] == g1)
+            conns.append(Phase(g1, src, ratio=1.0, offset=drv.offset))
+        for g in mine:
+            if g["name"] in by_name:
+                by_name[g["name"]]["meshes_with"] += g["meshes_with"]
+            else:
+                gears.append(g)
+    # the train: every gear reached from the input, by meshes (-z_u / z_v) and shafts (1)
+    conns.append(Driver("input", 1.0, 0.0))
+    placed = {"input"}
+    todo = ["input"]
+    tg = {g["name"]: g for g in train}
+    for g in train:
+        if g["role"] != "driving":  # a mechanism's gear 1 is its own component already
+            comps.append(_disc(g["name"], g["center"][:2], g["radius"], g["center"][2]))
+            conns.append(Fixed(g["name"], free_phase=True))
+    while todo:
+        u = todo.pop(0)
+        nxt = [(v, -tg[u]["teeth"] / tg[v]["teeth"]) for v in tg[u]["meshes_with"] if v in tg]
+        nxt += [(v, 1.0) for v in tg if tg[v]["shaft"] == tg[u]["shaft"] and v != u]
+        for v, ratio in nxt:
+            if v not in placed:
+                placed.add(v)
+                todo.append(v)
+                if not v.endswith("_gear1"):
+                    conns.append(Phase(v, u, ratio=ratio))
+    asm = Assembly(ch.name, comps, conns, markers, gravity=np.array(mech.GRAVITY))
+    for g in gears:  # the gear list agrees with the components
+        c = asm.component(g["name"])
+        g["center"] = [float(v) for v in c.position]
+    return asm, gears
+
+
+def _with_teeth(c: Component, cd: CurveDesign, module: float) -> Component:
+    """A mechanism gear with its pitch radius and mass from the snapped teeth."""
+    n = cd.actuation.name
+    key = {f"{n}_gear1": 0, f"{n}_gear2": 1}.get(c.name)
+    if key is None:
+        return c
+    r = module * cd.teeth[key] / 2
+    d = _disc(c.name, c.position[:2], r, c.position[2])
+    pts = dict(c.points)
+    pts["pitch"] = np.array([r, 0.0, 0.0])
+    return dataclasses.replace(c, points=pts, mass=d.mass, inertia=d.inertia)
+
+
+def design(ch: Character, db, progress=None, clock=time.perf_counter) -> Design:
+    """Design every actuation's mechanism, connect them to the input, assemble (paper Sec. 1 steps 1-4).
+
+    ``progress(done, total, message)`` is called after each stage."""
+    from mechhw.design.solver import simulate
+    from mechhw.errors import AssemblyError
+
+    say = progress or (lambda *a: None)
+    ch_chains = chains(ch)
+    total = len(ch_chains) + 2
+    seconds = {}
+    designs = []
+    for k, (chain, act) in enumerate(zip(ch_chains, ch.actuations)):
+        designs.append(design_curve(ch, chain, act, db, clock=clock))
+        cd = designs[-1]
+        say(k + 1, total, f"{act.name}: {cd.type}, rms {cd.rms:.2f} mm")
+    seconds["mechanisms"] = sum(cd.seconds for cd in designs)
+    t = clock()
+    place_layers(designs, ch.module)
+    train, timing = connect(ch, designs)
+    asm, gears = assemble(ch, designs, train, timing)
+    seconds["gears"] = clock() - t
+    say(total - 1, total, f"gear train: {len(gears)} gears")
+    t = clock()
+    try:
+        simulate(asm, steps=360)
+    except AssemblyError as e:
+        raise DesignError(f"the assembled character does not move through its cycle: {e}") from None
+    seconds["check"] = clock() - t
+    say(total, total, "assembly checked over 360 phases")
+    return Design(ch, designs, gears, asm, seconds)

@@ -1,0 +1,311 @@
+"""`mechhw gui`: the interactive designer's calls into the library, and its entry point.
+
+Everything the windows under ``mechhw.ui`` need from the library goes through here (no Qt
+in this module until :func:`run`): a loaded design as drawable arrays (:class:`Scene`), the
+gallery of database matches for a sketched curve, the optimization of one match, a timing
+profile's non-circular pair, the hardware session that turns the crank, and the files the
+GUI reads and writes. Lengths mm, phases in input revolutions, torques N m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from mechhw.design.assembly import Assembly
+from mechhw.errors import InputError
+
+__all__ = ["HardwareSession", "Proposal", "Scene", "device_files", "gallery", "load_scene", "optimize_match",
+           "profile_pair", "run", "save_design", "save_profile", "scene_from_assembly", "write_png"]
+
+STEPS = 360  # phases per cycle of a scene
+DEFAULT_DEVICE = "sim-xm430.toml"
+
+
+# ----- a design as drawable arrays -------------------------------------------------------------------
+@dataclasses.dataclass
+class Scene:
+    """A simulated assembly ready to draw.
+
+    phases (T,) rev; points (T, P, 2) world xy mm of every referenced point
+    (``point_names`` "comp.point", component ``point_comp`` (P,)); markers (T, M, 2) mm;
+    fixed: indices of fixed components; ratio: crank revolutions per input revolution.
+    """
+
+    name: str
+    assembly: Assembly
+    traj: object  # solver.Trajectory
+    phases: np.ndarray
+    points: np.ndarray
+    point_comp: np.ndarray
+    point_names: list[str]
+    comp_names: list[str]
+    marker_names: list[str]
+    markers: np.ndarray
+    fixed: frozenset
+    ratio: float = 1.0
+    source: Path | None = None
+
+    def index(self, phase: float) -> int:
+        """The sample index nearest input phase ``phase`` (rev, any real)."""
+        T = len(self.phases)
+        return int(np.rint((phase % 1.0) * T)) % T
+
+    def at(self, phase: float) -> np.ndarray:
+        """World xy (P, 2) mm of every point at ``phase`` rev, linear between samples."""
+        T = len(self.phases)
+        x = (phase % 1.0) * T
+        k = int(np.floor(x)) % T
+        w = x - np.floor(x)
+        return (1 - w) * self.points[k] + w * self.points[(k + 1) % T]
+
+    def phase_of_crank(self, crank_rev: float) -> float:
+        """Input phase (rev, [0, 1)) of a measured crank phase (crank rev, unwrapped)."""
+        return float((crank_rev / self.ratio) % 1.0)
+
+    def bounds(self) -> np.ndarray:
+        """(xmin, ymin, xmax, ymax) mm of every point over the cycle."""
+        xy = self.points.reshape(-1, 2)
+        return np.concatenate([xy.min(0), xy.max(0)])
+
+    def trace(self, point: str) -> np.ndarray:
+        """World xy (T, 2) mm of referenced point ``point`` ("comp.point") over the cycle."""
+        return self.points[:, self.point_names.index(point)]
+
+
+def scene_from_assembly(asm: Assembly, source=None, steps: int = STEPS) -> Scene:
+    """Simulate ``asm`` over one cycle of ``steps`` phases into a :class:`Scene`
+    (AssemblyError with the diagnosis when it cannot move)."""
+    from mechhw.design.solver import simulate
+    from mechhw.design.sweep import model_points
+
+    tr = simulate(asm, None, steps=steps)
+    m = tr.model
+    pts = model_points(m, tr.states[None], m.params.take([0]))[0][..., :2]
+    ratio = abs(float(m.params.drv_ratio[0, 0])) if m.params.drv_ratio.size else 1.0
+    return Scene(asm.name or "design", asm, tr, np.asarray(tr.phases, float), pts, m.point_comp.copy(),
+                 list(m.point_names), list(m.comp_names), list(m.marker_names), tr.markers[..., :2].copy(),
+                 frozenset(int(i) for i in m.fixed_comps), ratio or 1.0, Path(source) if source else None)
+
+
+def load_scene(path, steps: int = STEPS) -> Scene:
+    """Read an assembly / design TOML and simulate it (InputError names file and field)."""
+    from mechhw.files.assembly import load_assembly
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(str(path), "", "no such file")
+    return scene_from_assembly(load_assembly(p), p, steps)
+
+
+def save_design(asm: Assembly, path) -> Path:
+    """Write the design as the assembly TOML the CLI reads (atomically)."""
+    from mechhw.files.assembly import write_assembly
+
+    write_assembly(asm, path)
+    return Path(path)
+
+
+def device_files(root=None) -> list[Path]:
+    """Device files under ``configs/devices`` of the checkout (or ``root``), the simulated
+    servo first."""
+    d = Path(root) if root else Path(__file__).resolve().parents[2] / "configs" / "devices"
+    files = sorted(d.glob("*.toml")) if d.is_dir() else []
+    return sorted(files, key=lambda p: (p.name != DEFAULT_DEVICE, p.name))
+
+
+# ----- sketch -> gallery -> optimize --------------------------------------------------------------------
+_DB = {}
+_DB_LOCK = threading.Lock()
+
+
+def database():
+    """The motion database (the user's, else the shipped one), loaded once per process."""
+    with _DB_LOCK:
+        if "db" not in _DB:
+            from mechhw.files.database import default_database
+
+            _DB["db"] = default_database()
+        return _DB["db"]
+
+
+def gallery(points, k: int = 6, types=None, db=None) -> list:
+    """The k best database matches (distinct types) of a sketched closed curve (m, 2) mm, best
+    first: ``database.Match`` with ``curve`` (n, 2) the match's traced curve placed on the sketch."""
+    from mechhw.design import database as dbq
+
+    pts = np.asarray(points, float)
+    if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 8:
+        raise InputError("<sketch>", "points", f"a sketch needs at least 8 points, got {len(pts)}")
+    return dbq.query(db if db is not None else database(), pts, k=k, types=types, per_type=1)
+
+
+@dataclasses.dataclass
+class Proposal:
+    """An optimized match: the placed assembly, its scene, and errors (mm) before and after."""
+
+    type: str
+    assembly: Assembly
+    scene: Scene
+    result: object  # synthesis.OptimizeResult
+    marker: str
+
+    @property
+    def curve(self) -> np.ndarray:
+        """The result's traced curve (n, 2) mm, placed."""
+        return np.asarray(self.result.curve)[:, :2]
+
+    def summary(self) -> str:
+        r = self.result
+        tail = " (cancelled)" if r.message == "cancelled" else ""
+        return (f"{self.type}: rms {r.rms0:.3g} -> {r.rms:.3g} mm, max {r.max_error0:.3g} -> {r.max_error:.3g} mm "
+                f"in {r.seconds:.1f} s, {r.evaluations} solves{tail}")
+
+
+def optimize_match(match, target, time_limit: float = 5.0, maxiter: int = 60, outer: int = 2,
+                   progress: Callable[[float, str], None] | None = None,
+                   cancel: Callable[[], bool] | None = None) -> Proposal:
+    """Optimize one gallery match onto the target (m, 2) mm (Eq. 2 with IFT gradients,
+    Gauss-Newton) and simulate the placed result."""
+    from mechhw.design import mechanisms as mech
+    from mechhw.design.synthesis import optimize, place_assembly, type_problem
+
+    mt = mech.get(match.type)
+    build, feasible, lo, hi = type_problem(match.type)
+    r = optimize(build, match.params, lo, hi, np.asarray(target, float), marker=mt.marker,
+                 similarity=match.similarity, feasible=feasible, maxiter=maxiter, outer=outer, time_limit=time_limit,
+                 method="trf", progress=progress, cancel=cancel)
+    asm = place_assembly(mt.build(r.params), r.similarity, r.phase_shift)
+    asm.name = f"synthesized_{match.type}"
+    return Proposal(match.type, asm, scene_from_assembly(asm), r, mt.marker)
+
+
+# ----- timing profile -> non-circular pair ----------------------------------------------------------
+def profile_pair(alpha1, alpha2, distance: float = 60.0, n: int = 360):
+    """The non-circular pair of a timing profile's samples (rev): (pair, u (n,), pitch curve of
+    gear 1 (n, 2), of gear 2 (n, 2)) in their body frames, mm. ProfileError when the samples
+    do not make an increasing profile."""
+    from mechhw.design.gears.noncircular import NoncircularPair, PhaseProfile
+
+    pair = NoncircularPair(PhaseProfile(alpha1, alpha2), distance)
+    u = np.arange(n) / n
+    return pair, u, pair.pitch_curve(1, u), pair.pitch_curve(2, u)
+
+
+def save_profile(alpha1, alpha2, path) -> Path:
+    """Write the timing profile samples as the phase-profile CSV the CLI reads."""
+    from mechhw.files.atomic import write_text
+    from mechhw.files.profile import profile_csv
+
+    return write_text(path, profile_csv(alpha1, alpha2))
+
+
+# ----- hardware ------------------------------------------------------------------------------------------
+class HardwareSession:
+    """A device turning the scene's crank: connect, run at a speed, predicted torque, e-stop.
+
+    ``design``: the design file (a simulated servo then turns its MuJoCo world when mujoco
+    is installed), or None (it turns the scene's own predicted load). Thread-safe as the
+    driver is: ``run`` blocks (call it from a worker), ``emergency_stop`` from any thread.
+    """
+
+    def __init__(self, device, scene: Scene, design=None):
+        from mechhw.design.schedule import Dynamics1D
+        from mechhw.files.device import load_device_config
+
+        self.cfg = load_device_config(device)
+        self.scene = scene
+        self.design = Path(design) if design else None
+        self.dyn = Dynamics1D(scene.traj)
+        self.driver = None
+
+    def connect(self) -> None:
+        """Open the device and power the motor (DeviceError / InputError on failure)."""
+        from mechhw.jobs.drive import open_device
+
+        self.driver = open_device(self.cfg, self.scene.traj, self.design)
+        self.driver.enable()
+
+    def run(self, rpm: float, cycles: float, on_sample: Callable[[float, object], None] | None = None,
+            log=None) -> list:
+        """Turn the crank ``cycles`` revolutions at ``rpm`` (constant schedule with the device's
+        acceleration); ``on_sample(t, Telemetry)`` per sample. Returns the samples."""
+        from mechhw.errors import DeviceError
+        from mechhw.jobs.drive import plan
+
+        if self.driver is None:
+            raise DeviceError(self.cfg.name, "not connected")
+        schedule = plan(self.scene.traj, self.cfg, "constant", rpm, cycles)
+        return self.driver.run_schedule(schedule, log, on_sample=on_sample)
+
+    def predicted_torque(self, crank_phase, velocity_rps, accel_rps2=0.0) -> np.ndarray:
+        """The simulation's crank torque (N m) at measured crank phases (rev) and speeds (rev/s)."""
+        v = np.asarray(velocity_rps, float)
+        return self.dyn.torque(np.asarray(crank_phase, float), v, np.broadcast_to(accel_rps2, v.shape))
+
+    def steady_curve(self, rpm: float, n: int = 200):
+        """The predicted torque over one crank cycle at constant ``rpm``: phases (n,) input rev
+        and torques (n,) N m."""
+        u = np.arange(n) / n
+        return u, self.predicted_torque(u * self.scene.ratio, np.full(n, rpm / 60.0))
+
+    def emergency_stop(self) -> None:
+        if self.driver is not None:
+            self.driver.emergency_stop()
+
+    def stop(self) -> None:
+        if self.driver is not None:
+            self.driver.stop()
+
+    def close(self) -> None:
+        """Stop, unpower and release the device (safe to call twice)."""
+        d, self.driver = self.driver, None
+        if d is not None:
+            d.close()
+
+
+# ----- files the GUI writes; the entry point --------------------------------------------------------
+def write_png(path, data: bytes) -> Path:
+    """Write PNG bytes atomically."""
+    from mechhw.files.atomic import write_bytes
+
+    if not str(path).lower().endswith(".png"):
+        raise InputError(str(path), "--screenshot", "the screenshot must be a .png file")
+    return write_bytes(path, data)
+
+
+def run(file=None, screenshot=None, size: tuple[int, int] = (1440, 900), tab: str | None = None,
+        argv: list[str] | None = None) -> int:
+    """Open the designer on ``file`` (an assembly TOML); with ``screenshot`` render the
+    window at ``size`` (px, at least 1280 x 800) to that PNG and exit instead of showing it.
+    ``tab``: the side panel to show (sketch, hardware, gears)."""
+    import os
+
+    if screenshot is not None:
+        if not str(screenshot).lower().endswith(".png"):
+            raise InputError(str(screenshot), "--screenshot", "the screenshot must be a .png file")
+        os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+        if size[0] < 1280 or size[1] < 800:
+            raise InputError("<command line>", "--size", f"at least 1280x800, got {size[0]}x{size[1]}")
+    scene = load_scene(file) if file else None  # bad input fails here, before any window
+    from mechhw.ui.app import application
+    from mechhw.ui.window import MainWindow
+
+    app = application(argv)
+    win = MainWindow()
+    if scene is not None:
+        win.document.open_scene(scene)
+    if tab:
+        win.show_tab(tab)
+    win.resize(*size)
+    if screenshot is not None:
+        data = win.render_png(size)
+        write_png(screenshot, data)
+        win.close()
+        return 0
+    win.show()
+    return int(app.exec())
