@@ -42,6 +42,8 @@ GEARBOX_HEIGHT = 2.0  # ... this many tall ...
 GEARBOX_GAP = 0.25  # ... its top this many spans below the curve's lowest point
 COMPACT_WEIGHT = 0.02  # ranking: rms (mm) + this x mechanism extent (mm): 50 mm larger ~ 1 mm worse
 MIN_TEETH = 17
+TIMING_HARMONICS = 3  # a timed curve's phase profile: its mean plus this many harmonics ...
+TIMING_SAMPLES = 24  # ... sampled here for the non-circular pair
 SCALE_RANGE = (0.2, 5.0)  # placement scale of a database mechanism (it is drawn 20-80 mm across)
 
 
@@ -583,11 +585,16 @@ def timing_profile(cd: CurveDesign, phases) -> None:
     if u[-1] < u[0]:
         raise DesignError(f"actuation {act.name!r}: the fitted mechanism passes the curve's points against "
                           "their timing order; cannot time it with a gear pair")
-    g = u - t  # periodic part (the fit's phases wrap once per cycle)
-    g0 = np.interp(0.0, np.concatenate([t - 1, t, t + 1]), np.concatenate([g, g, g]))
-    keep = (t > 1e-3) & (t < 1 - 1e-3)
+    g = u - t  # periodic part (the fit's phases wrap once per cycle): a few harmonics, least squares
+    k = np.arange(1, TIMING_HARMONICS + 1)
+    basis = lambda x: np.concatenate([np.ones((len(x), 1)), np.cos(2 * np.pi * np.outer(x, k)),
+                                      np.sin(2 * np.pi * np.outer(x, k))], 1)
+    coef = np.linalg.lstsq(basis(t), g, rcond=None)[0]
+    ts = (np.arange(TIMING_SAMPLES) + 0.5) / TIMING_SAMPLES
+    g0 = float((basis(np.zeros(1)) @ coef)[0])
+    gs = basis(ts) @ coef - g0
     try:
-        cd.profile = PhaseProfile(t[keep], t[keep] + g[keep] - g0)
+        cd.profile = PhaseProfile(ts, ts + gs)
     except ProfileError as e:
         raise DesignError(f"actuation {act.name!r}: its timing needs a phase profile that {e.message}") from None
     cd.phase0 = float(g0)

@@ -66,12 +66,15 @@ def _nc_pair(cd: CurveDesign, module: float):
     from mechhw.design.gears.noncircular import NoncircularPair
     from mechhw.errors import ProfileError
 
-    A = module * NC_DISTANCE_TEETH / 2
-    pair = NoncircularPair(cd.profile, A)
-    try:
-        n, m = pair.fit_teeth(module=module)
-    except ProfileError as e:
-        raise DesignError(f"actuation {cd.actuation.name!r}: its timing pair cannot be made: {e}") from None
+    for scale in (1.0, 1.5, 2.0, 3.0):  # the smallest centre distance whose pitch curves take the teeth
+        pair = NoncircularPair(cd.profile, scale * module * NC_DISTANCE_TEETH / 2)
+        try:
+            n, m = pair.fit_teeth(module=module)
+            break
+        except ProfileError as e:
+            err = e
+    else:
+        raise DesignError(f"actuation {cd.actuation.name!r}: its timing pair cannot be made: {err}") from None
     r1, r2 = pair.radii(np.linspace(0, 1, 721))
     return pair, n, m, float(r1.max()), float(r2.max())
 

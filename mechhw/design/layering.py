@@ -349,3 +349,212 @@ def solve(inst: Instance, method: str = "rc2", budget: int | None = None, clock=
     else:
         raise ValueError(f"unknown method {method!r}: rc2 or lsu")
     return Result(inst.names, L, m, cost, proven, clock() - t0, lb, method)
+
+
+# ----- collision sets from a solved cycle ------------------------------------------------------
+@dataclasses.dataclass
+class Collisions:
+    """What overlaps over a cycle, among the layered (non-ground) components.
+
+    ``names`` the layered components; ``hits`` (H, 3) int rows (phase index, i, j), i < j,
+    every sampled phase at which outlines i and j (padded, see :func:`collision_sets`)
+    overlap; ``pins`` [(a, b, crosses (k,) int)] for pins between two layered components;
+    ``pin_hits`` (G, 3) rows (phase index, pin index, crossed component);
+    ``shafts`` [(name, component index, world xy (2,))] pins to the ground;
+    ``phases`` (T,) revolutions; ``pad`` (n,) mm the between-samples pad of each outline.
+    """
+
+    names: list[str]
+    hits: np.ndarray
+    pins: list
+    pin_hits: np.ndarray
+    shafts: list
+    phases: np.ndarray
+    pad: np.ndarray
+    comp: np.ndarray  # (n,) index of each layered component in the model
+
+    def pairs(self) -> np.ndarray:
+        """(E, 2) int: each colliding pair once."""
+        return np.unique(self.hits[:, 1:], axis=0) if len(self.hits) else np.zeros((0, 2), int)
+
+    def instance(self) -> Instance:
+        """The abstract layering instance of these collision sets."""
+        return Instance(list(self.names), self.pairs(), np.array([p[0] for p in self.pins], int),
+                        np.array([p[1] for p in self.pins], int), [p[2] for p in self.pins])
+
+
+def _polygons(xy: np.ndarray, counts: np.ndarray):
+    """shapely polygons from stacked vertices (G, H, 2), ring k using ``counts[k]`` rows."""
+    shapely = require("shapely", EXTRA)
+    G = xy.shape[0]
+    ring = np.repeat(np.tile(np.arange(len(counts)), G) + np.repeat(np.arange(G) * len(counts), len(counts)),
+                     np.tile(counts, G))
+    rings = shapely.linearrings(xy.reshape(-1, 2), indices=ring)
+    return shapely.polygons(rings)
+
+
+def collision_sets(traj, outlines: list[np.ndarray], clearance: float = 0.5, pin_radius: float = 1.5,
+                   meshing=None, pins=None) -> Collisions:
+    """Pairs whose outlines overlap at some phase of ``traj``, and what each pin crosses.
+
+    ``traj`` a solved ``solver.Trajectory`` (T phases); ``outlines`` per model component
+    (h_i, 2) mm local xy (``outlines.component_outlines``). Ground (fully fixed) components
+    are not layered. ``meshing`` pairs of names never reported (gear pairs: handled by the
+    gear constraints); ``pins`` [(comp a, point a, comp b, point b)] names, default every
+    ``Pin`` of the model. Outlines are grown by ``clearance / 2`` and by half the largest
+    distance any of their vertices moves between two consecutive samples: if each point's
+    path between samples is no longer than that chord (true to first order in the step),
+    any overlap between samples shows at the nearest sample. Pins are discs of
+    ``pin_radius`` grown the same way.
+    """
+    shapely = require("shapely", EXTRA)
+    from mechhw.design.sweep import world_points
+
+    model = traj.model
+    T = len(traj.phases)
+    ground = set(int(c) for c in model.fixed_comps)
+    comp = np.array([i for i in range(model.n_comp) if i not in ground], int)
+    names = [model.comp_names[i] for i in comp]
+    n = len(comp)
+    counts = np.array([len(outlines[i]) for i in comp], int)
+    owner = np.repeat(comp, counts)
+    V = np.concatenate([np.asarray(outlines[i], float) for i in comp]) if n else np.zeros((0, 2))
+    V3 = np.concatenate([V, np.zeros((len(V), 1))], 1)
+    W = world_points(traj.states[None], owner, V3[None], planar=model.planar)[0]  # (T, H, 3)
+    step = np.linalg.norm(np.roll(W, -1, 0) - W, axis=-1).max(0) if T > 1 else np.zeros(len(V))
+    pad = np.zeros(n)
+    np.maximum.at(pad, np.repeat(np.arange(n), counts), step)
+    grow = 0.5 * pad + 0.5 * clearance
+    lo, hi = W[..., 0].min(), W[..., 0].max()
+    shift = (hi - lo) + 4 * (grow.max(initial=0) + pin_radius) + 1.0  # phases side by side in x
+    xy = W[..., :2].copy()
+    xy[..., 0] += shift * np.arange(T)[:, None]
+    polys = shapely.buffer(_polygons(xy, counts), np.tile(grow, T), quad_segs=4)
+    tree = shapely.STRtree(polys)
+    qi, qj = tree.query(polys, predicate="intersects")
+    keep = qi < qj
+    ti, i, j = qi[keep] // n, qi[keep] % n, qj[keep] % n
+    if not np.all(qj[keep] // n == ti):
+        raise AssertionError("phase tiles overlap: shift too small")
+    skip = set()
+    for a, b in meshing or []:
+        if a in names and b in names:
+            ia, ib = names.index(a), names.index(b)
+            skip |= {(ia, ib), (ib, ia)}
+    if skip:
+        ok = np.array([(p, q) not in skip for p, q in zip(i.tolist(), j.tolist())], bool)
+        ti, i, j = ti[ok], i[ok], j[ok]
+    hits = np.stack([ti, i, j], 1).astype(int).reshape(-1, 3)
+
+    local = {name: model.params.points[0, k] for k, name in enumerate(model.point_names)}
+    if pins is None:
+        pins = [tuple(model.point_names[model.pin_a[k]].split(".", 1)) + tuple(model.point_names[model.pin_b[k]].split(".", 1))
+                for k in range(len(model.pin_a))]
+    ix = {nm: k for k, nm in enumerate(names)}
+    cidx = {nm: k for k, nm in enumerate(model.comp_names)}
+    layered, shafts, pin_pts, pin_comp = [], [], [], []
+    for ca, pa, cb, pb in pins:
+        if ca in ix and cb in ix:
+            layered.append((ix[ca], ix[cb]))
+            pin_pts.append(local[f"{ca}.{pa}"])
+            pin_comp.append(cidx[ca])
+        elif (ca in ix) != (cb in ix):
+            c, p = (ca, pa) if ca in ix else (cb, pb)
+            wxy = world_points(traj.states[:1][None], [cidx[c]], local[f"{c}.{p}"][None, None])[0, 0, 0, :2]
+            shafts.append((f"{ca}.{pa}-{cb}.{pb}", ix[c], wxy))
+    crosses = [np.zeros(0, int) for _ in layered]
+    pin_hits = np.zeros((0, 3), int)
+    if layered:
+        P = world_points(traj.states[None], np.array(pin_comp), np.array(pin_pts)[None], planar=model.planar)[0]
+        pstep = np.linalg.norm(np.roll(P, -1, 0) - P, axis=-1).max(0) if T > 1 else np.zeros(len(layered))
+        pxy = P[..., :2].copy()
+        pxy[..., 0] += shift * np.arange(T)[:, None]
+        discs = shapely.buffer(shapely.points(pxy.reshape(-1, 2)), np.tile(pin_radius + 0.5 * pstep, T), quad_segs=4)
+        di, dj = tree.query(discs, predicate="intersects")
+        tq, q, c = di // len(layered), di % len(layered), dj % n
+        ends = np.array(layered, int)
+        ok = (c != ends[q, 0]) & (c != ends[q, 1]) & (dj // n == tq)
+        pin_hits = np.stack([tq[ok], q[ok], c[ok]], 1).astype(int).reshape(-1, 3)
+        for k in range(len(layered)):
+            crosses[k] = np.unique(pin_hits[pin_hits[:, 1] == k, 2])
+    pin_list = [(a, b, cr) for (a, b), cr in zip(layered, crosses)]
+    return Collisions(names, hits, pin_list, pin_hits, shafts, np.asarray(traj.phases, float), pad, comp)
+
+
+# ----- placing the layers and checking the result -----------------------------------------------
+def layer_z(layers: np.ndarray, thickness: np.ndarray, gap: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Centre z (n,) mm of every component and the thickness (m,) mm of every layer.
+
+    A layer is as thick as its thickest component (``thickness`` (n,) mm); layers are
+    stacked from z = 0 upward in index order, ``gap`` mm apart; each component sits at
+    its layer's centre.
+    """
+    L = np.asarray(layers, int)
+    t = np.asarray(thickness, float)
+    m = int(L.max()) + 1 if len(L) else 0
+    tl = np.zeros(m)
+    np.maximum.at(tl, L, t)
+    base = np.concatenate([[0.0], np.cumsum(tl + gap)[:-1]]) if m else np.zeros(0)
+    return base[L] + tl[L] / 2, tl
+
+
+@dataclasses.dataclass
+class Clash:
+    """Two layered parts that still meet in 3-D at a phase (``what``: "parts" or "pin")."""
+
+    a: str
+    b: str
+    phase: float
+    what: str
+
+    def __str__(self) -> str:
+        if self.what == "pin":
+            return f"pin {self.a} passes through {self.b} at phase {self.phase:.4f}"
+        return f"{self.a} and {self.b} collide at phase {self.phase:.4f}"
+
+
+def planar_collisions(col: Collisions, traj, outlines: list[np.ndarray], z: np.ndarray,
+                      thickness: np.ndarray, tol: float = 1e-9) -> list[Clash]:
+    """Pairs (and pins) that still meet once every component i is offset to z[i] (n,) mm.
+
+    A component's z-extent at a phase is the span of its outline's world z (non-zero only
+    for a non-planar motion) plus its offset, +- half its thickness (n,) mm; two parts clash
+    where their padded outlines overlap in the plane and their z-extents overlap by more
+    than ``tol``; a pin clashes with a part it crosses whose z-extent enters the open span
+    between the pin's two ends. The first phase of each clashing pair is reported.
+    """
+    from mechhw.design.sweep import world_points
+
+    model = traj.model
+    zlo = np.zeros((len(traj.phases), len(col.comp)))
+    zhi = np.zeros_like(zlo)
+    for k, ci in enumerate(col.comp):
+        v = np.asarray(outlines[ci], float)
+        w = world_points(traj.states[None], np.full(len(v), ci), np.concatenate([v, np.zeros((len(v), 1))], 1)[None],
+                         planar=model.planar)[0, :, :, 2]
+        zlo[:, k] = w.min(1) + z[k] - thickness[k] / 2
+        zhi[:, k] = w.max(1) + z[k] + thickness[k] / 2
+    out: list[Clash] = []
+    h = col.hits
+    if len(h):
+        t, i, j = h[:, 0], h[:, 1], h[:, 2]
+        meet = np.minimum(zhi[t, i], zhi[t, j]) - np.maximum(zlo[t, i], zlo[t, j]) > tol
+        seen = set()
+        for tt, a, b in h[meet][np.argsort(h[meet][:, 0], kind="stable")].tolist():
+            if (a, b) not in seen:
+                seen.add((a, b))
+                out.append(Clash(col.names[a], col.names[b], float(col.phases[tt]), "parts"))
+    g = col.pin_hits
+    if len(g):
+        ends = np.array([(a, b) for a, b, _ in col.pins], int)
+        t, q, c = g[:, 0], g[:, 1], g[:, 2]
+        za, zb = z[ends[q, 0]], z[ends[q, 1]]
+        lo, hi = np.minimum(za, zb), np.maximum(za, zb)
+        meet = (np.minimum(zhi[t, c], hi) - np.maximum(zlo[t, c], lo)) > tol
+        seen = set()
+        for tt, qq, cc in g[meet][np.argsort(g[meet][:, 0], kind="stable")].tolist():
+            if (qq, cc) not in seen:
+                seen.add((qq, cc))
+                a, b = ends[qq]
+                out.append(Clash(f"{col.names[a]}-{col.names[b]}", col.names[cc], float(col.phases[tt]), "pin"))
+    return out

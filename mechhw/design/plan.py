@@ -519,7 +519,7 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, 
                 mk[b, t, q, 2] = state0[b, kc[u], 2] + points[b, u, 2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _place(X, R, c, z1, P1, z2, P2):
     """Body c placed so its local points z1, z2 (complex) lie at world P1 and on P1->P2."""
     r = (P2 - P1) * np.conj(z2 - z1)
@@ -528,7 +528,7 @@ def _place(X, R, c, z1, P1, z2, P2):
     X[c] = P1 - r * z1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _place_r(X, R, c, z1, P1, z2, P2, r):
     """``_place`` where |z2 - z1| = |P2 - P1| = r is known (a dyad link): no square root."""
     q = (P2 - P1) * np.conj(z2 - z1) * (1.0 / (r * r))
@@ -536,12 +536,12 @@ def _place_r(X, R, c, z1, P1, z2, P2, r):
     X[c] = P1 - q * z1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _norm(q):
     return np.sqrt(q.real * q.real + q.imag * q.imag)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _worse(worst, e):
     """The larger of two residuals; a NaN residual is infinitely bad."""
     if e != e:

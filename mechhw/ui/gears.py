@@ -32,7 +32,10 @@ class ProfileEditor(QWidget):
         self.valid = True
         self.curve: np.ndarray | None = None  # (n, 2) f over the cycle
         document.profileChanged.connect(self.update)
-        document.phaseChanged.connect(lambda _: self.update())
+        document.phaseChanged.connect(self._on_phase)
+
+    def _on_phase(self, _phase: float) -> None:
+        self.update()
 
     def _box(self):
         s = min(self.width(), self.height()) - 30
@@ -115,7 +118,10 @@ class PairView(QWidget):
         self.doc = document
         self.setMinimumSize(240, 160)
         self.pair = None  # (NoncircularPair, u, c1, c2)
-        document.phaseChanged.connect(lambda _: self.update())
+        document.phaseChanged.connect(self._on_phase)
+
+    def _on_phase(self, _phase: float) -> None:
+        self.update()
 
     def paintEvent(self, ev) -> None:
         p = QPainter(self)

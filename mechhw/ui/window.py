@@ -90,11 +90,11 @@ class MainWindow(QMainWindow):
         QShortcut(QKeySequence("Space"), self, activated=self.play_btn.toggle)
 
         self.play_btn.toggled.connect(self.set_playing)
-        self.slider.valueChanged.connect(lambda v: self.document.set_phase(v / SLIDER_STEPS))
+        self.slider.valueChanged.connect(self._on_slider)
         self.document.phaseChanged.connect(self._on_phase)
         self.document.sceneChanged.connect(self._on_scene)
         self.document.fileChanged.connect(self._title)
-        self.document.undo.cleanChanged.connect(lambda _: self._title())
+        self.document.undo.cleanChanged.connect(self._on_clean)
         self.hardware.driving.connect(self._on_driving)
         self.resize(1440, 900)
         self._title()
@@ -178,6 +178,12 @@ class MainWindow(QMainWindow):
         self.show_error("")
         self._add_recent(path)
         return True
+
+    def _on_clean(self, _clean: bool) -> None:
+        self._title()
+
+    def _on_slider(self, value: int) -> None:
+        self.document.set_phase(value / SLIDER_STEPS)
 
     def _title(self) -> None:
         d = self.document
