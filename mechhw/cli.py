@@ -265,6 +265,16 @@ def _add_gears(sub) -> None:
     n.add_argument("--module", type=float, help="module in mm (default 1.5; with --teeth it must match arc length / (pi N))")
     n.add_argument("--out", default="out", help="output directory (default ./out)")
     n.set_defaults(func=_run_gears_noncircular)
+    f = gsub.add_parser("flatten", help="a non-circular pair between motor and crank that minimises the peak motor "
+                                        "torque; writes flatten.json, design.toml, pitch.csv, gears.svg, gears.json")
+    f.add_argument("design", help="assembly TOML with one driver (the input crank)")
+    f.add_argument("--device", required=True, help="device TOML: the motor's torque-speed line")
+    f.add_argument("--rpm", type=float, help="motor speed = the crank's average speed (default min(30, max_rpm))")
+    f.add_argument("--distance", type=float, help="centre distance of the pair in mm (default 48)")
+    f.add_argument("--module", type=float, help="tooth module in mm (default 1.5)")
+    f.add_argument("--knots", type=int, default=24, help="spline knots of the profile (default 24)")
+    f.add_argument("--out", default="out", help="output directory (default ./out)")
+    f.set_defaults(func=_run_gears_flatten)
 
 
 def _run_gears_noncircular(args) -> int:
@@ -275,13 +285,22 @@ def _run_gears_noncircular(args) -> int:
     return 0
 
 
+def _run_gears_flatten(args) -> int:
+    from mechhw.jobs.gears import flatten
+
+    res = flatten(args.design, args.device, rpm=args.rpm, distance=args.distance, module=args.module,
+                  knots=args.knots, out=args.out)
+    print(res.summary())
+    return 0
+
+
 # ----- gui -----------------------------------------------------------------------------------
 def _add_gui(sub) -> None:
     p = sub.add_parser("gui", help="the interactive designer (PySide6, docs/gui.md)")
     p.add_argument("file", nargs="?", help="assembly / design TOML to open")
     p.add_argument("--screenshot", metavar="FILE.png", help="render the window with the file loaded to a PNG and exit")
     p.add_argument("--size", default="1440x900", help="window size WxH in px for --screenshot (default 1440x900)")
-    p.add_argument("--tab", choices=["sketch", "hardware", "gears"], help="side panel to show")
+    p.add_argument("--tab", choices=["sketch", "hardware", "gears", "layers"], help="side panel to show")
     p.set_defaults(func=_run_gui)
 
 
@@ -295,9 +314,54 @@ def _run_gui(args) -> int:
     return run(args.file, args.screenshot, size=(w, h), tab=args.tab)
 
 
+# ----- layers --------------------------------------------------------------------------------
+def _add_layers(sub) -> None:
+    p = sub.add_parser("layers", help="fewest layers, then least pin length, for a layering instance (Sec. 6.2)")
+    p.add_argument("instance", help="INSTANCE.json: components, collide pairs, pins with crossed parts (docs/layering.md)")
+    p.add_argument("--out", help="result JSON to write (default: print it)")
+    p.add_argument("--method", choices=("rc2", "lsu"), default="rc2",
+                   help="rc2: RC2 MaxSAT (default); lsu: iterated SAT with a totalizer bound")
+    p.set_defaults(func=_run_layers)
+
+
+def _run_layers(args) -> int:
+    from mechhw.jobs.layers import run
+
+    res, text = run(args.instance, args.out, method=args.method)
+    if args.out:
+        print(f"{res.count} layers, pin length {res.pin_length} ({'proven optimal' if res.optimal else 'not proven'}) "
+              f"in {res.seconds:.3f} s; wrote {args.out}")
+    else:
+        print(text, end="")
+    return 0
+
+
+# ----- design ------------------------------------------------------------------------------
+def _add_design(sub) -> None:
+    p = sub.add_parser("design", help="design a character's mechanisms and gear train (docs/character-format.md)")
+    p.add_argument("character", help="character TOML (configs/characters/*.toml)")
+    p.add_argument("--db", help="motion database NPZ (default: user cache, else the shipped one)")
+    p.add_argument("--out", default="out", help="output directory (default ./out)")
+    p.set_defaults(func=_run_design)
+
+
+def _run_design(args) -> int:
+    from mechhw.jobs.design import design_file
+
+    _, info, files = design_file(args.character, args.out, db_path=args.db)
+    for c in info["curves"]:
+        print(f"{c['name']}: {c['type']} rms {c['rms_mm']:.2f} mm, max {c['max_mm']:.2f} mm "
+              f"(span {c['span_mm']:.0f} mm)" + (f", timed rms {c['timed_rms_mm']:.2f} mm" if c["timed"] else ""))
+    s = info["statistics"]
+    print(f"{s['driving_mechanisms']} driving mechanisms, {s['components']} components, {s['connections']} "
+          f"connections, {s['gears']} gears; {info['timings_s']['total']:.1f} s")
+    print("wrote " + ", ".join(str(f) for f in files))
+    return 0
+
+
 # ----- registry ---------------------------------------------------------------------------
 ADDERS = [_add_demo, _add_simulate, _add_sim, _add_metric, _add_db, _add_synthesize, _add_drive, _add_bench,
-          _add_export, _add_gears, _add_gui]
+          _add_export, _add_gears, _add_gui, _add_layers, _add_design]
 
 
 def build_parser() -> argparse.ArgumentParser:

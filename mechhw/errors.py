@@ -134,3 +134,14 @@ class ProfileError(GearError, ValueError):
     """A phase profile or non-circular pair is not realisable (not increasing, teeth that do not fit)."""
 
     exit_code = 2
+
+
+class LayeringInfeasible(MechhwError):
+    """No collision-free layer assignment exists, whatever the layer count (paper Sec. 6.2)."""
+
+    exit_code = 3
+
+    def __init__(self, n: int, detail: str = ""):
+        self.n = n
+        super().__init__(f"no collision-free layering exists: unsatisfiable even with one layer per "
+                         f"component ({n}){': ' + detail if detail else ''}")

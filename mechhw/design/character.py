@@ -42,7 +42,7 @@ GEARBOX_HEIGHT = 2.0  # ... this many tall ...
 GEARBOX_GAP = 0.25  # ... its top this many spans below the curve's lowest point
 COMPACT_WEIGHT = 0.02  # ranking: rms (mm) + this x mechanism extent (mm): 50 mm larger ~ 1 mm worse
 MIN_TEETH = 17
-TIMING_HARMONICS = 3  # a timed curve's phase profile: its mean plus this many harmonics ...
+TIMING_HARMONICS = 2  # a timed curve's phase profile: its mean plus this many harmonics ...
 TIMING_SAMPLES = 24  # ... sampled here for the non-circular pair
 SCALE_RANGE = (0.2, 5.0)  # placement scale of a database mechanism (it is drawn 20-80 mm across)
 
@@ -92,6 +92,7 @@ class Actuation:
     curve: np.ndarray
     phases: np.ndarray | None = None
     types: tuple | None = None  # mechanism types to choose from (default: the database's)
+    gearbox: "GearBox | None" = None  # this curve's own gear box (default: the character's)
 
     @property
     def timed(self) -> bool:
@@ -422,14 +423,15 @@ def _extents(type_name: str, P, sims) -> np.ndarray:
     return out
 
 
-def _opt(build, theta, target, feasible, marker, iters, limit):
+def _opt(build, theta, target, feasible, marker, iters, limit, phases=None):
     lo = np.full(len(theta), -np.inf)
     hi = np.full(len(theta), np.inf)
-    return optimize(build, theta, lo, hi, target, marker=marker, timing=False, feasible=feasible,
+    return optimize(build, theta, lo, hi, target, marker=marker, timing=phases is not None, phases=phases,
+                    feasible=feasible,
                     transform=False, maxiter=iters, outer=2, time_limit=limit, method="trf")
 
 
-def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0, pool: int = 40,
+def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0, pool: int = 60,
                  refine: int = 2, clock=time.perf_counter) -> CurveDesign:
     """Query, place in the gear box, optimize on the attachment curve, re-optimize on the character,
     snap the gears to teeth: one actuation's mechanism (DesignError naming the curve if none fits)."""
@@ -439,23 +441,28 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     part = ch.part(chain.b)
     Q = dyad_ik(chain.H, chain.K, part.points[act.marker.point], part.points[act.attach.point], act.curve,
                 what=f"{ch.source}: actuation {act.name!r}")
-    box = ch.gearbox or default_gearbox(Q)
+    box = act.gearbox or ch.gearbox or default_gearbox(Q)
     types = list(act.types) if act.types else None
+    arc = arc_phases(act.curve, act.phases) if act.timed else None
     matches = database.query(db, Q, k=pool, anchor=box.center, types=types, per_type=max(4, pool // 8),
                              both_directions=not act.timed)
-    ok = []
-    worst = np.inf
+    ok, worst, small = [], np.inf, 0
     for m in matches:
         c, rad = gear_discs(m.type, m.params, m.similarity, ch.module)
         ex = box.excess(c, rad)
-        worst = min(worst, ex)
-        if (ex <= 0 and SCALE_RANGE[0] <= m.similarity.scale <= SCALE_RANGE[1]
-                and m.similarity.scale * m.params[0] >= min_distance(m.type, ch.module)):
+        tiny = not (SCALE_RANGE[0] <= m.similarity.scale <= SCALE_RANGE[1]
+                    and m.similarity.scale * m.params[0] >= min_distance(m.type, ch.module))
+        small += bool(tiny and ex <= 0)
+        worst = min(worst, ex) if not tiny else worst
+        if ex <= 0 and not tiny:
             ok.append(m)
     if not ok:
-        raise DesignError(f"actuation {act.name!r}: none of the {len(matches)} closest database mechanisms has its "
-                          f"gears inside the gear box {_box_text(box)} (the best leaves it by {worst:.1f} mm): make "
-                          "the gear box larger or move it nearer the curve")
+        why = (f"{small} are too small for gears of {MIN_TEETH} teeth on module {ch.module:g} mm, "
+               if small else "") + (f"the best of the others leaves the box by {worst:.1f} mm"
+                                    if np.isfinite(worst) else "no other is left")
+        raise DesignError(f"actuation {act.name!r}: none of the {len(matches)} closest database mechanisms fits the "
+                          f"gear box {_box_text(box)} ({why}): make the gear box larger, move it nearer the "
+                          "curve, or draw the curve larger")
     by_type: dict = {}
     for m in ok:
         by_type.setdefault(m.type, []).append(m)
@@ -473,7 +480,7 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
         if feas(th0):
             continue
         try:
-            r = _opt(build, th0, Q, feas, "P", 12, 0.25 * budget / refine)
+            r = _opt(build, th0, Q, feas, "P", 12, 0.25 * budget / refine, arc)
         except (AssemblyError, Infeasible):
             continue
         p, sim = build.full(r.params)
@@ -489,39 +496,55 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     cbuild = chain_builder(ch, chain, act, mbuild, z=layer * ch.face_width)
     feas = _feasible(type_name, box, ch.module, mbuild.full)
     left = max(0.5, budget - (clock() - t0))
-    r2 = _opt(cbuild, th, act.curve, feas, act.name, 12, 0.5 * left)
+    r2 = _opt(cbuild, th, act.curve, feas, act.name, 12, 0.5 * left, arc)
     # snap the gears to integer teeth on the module; the world shaft distance is then fixed
     p, sim = mbuild.full(r2.params)
     mt = mech.get(type_name)
-    teeth, dist = snap_teeth(mt.gear_ratio, sim.scale * p[0], sim.scale * mech.pitch_radii(mt.gear_ratio, p[0])[0],
-                             ch.module)
-    fbuild = mechanism_builder(type_name, act.name, z=layer * ch.face_width, fixed={0: dist})
-    fcb = chain_builder(ch, chain, act, fbuild, z=layer * ch.face_width)
-    th_f = np.concatenate([np.delete(p, 0), sim.to_vector()])
-    ffeas = _feasible(type_name, box, ch.module, fbuild.full)
-    if ffeas(th_f):
+    for teeth, dist in snap_options(mt.gear_ratio, sim.scale * p[0],
+                                    sim.scale * mech.pitch_radii(mt.gear_ratio, p[0])[0], ch.module):
+        fbuild = mechanism_builder(type_name, act.name, z=layer * ch.face_width, fixed={0: dist})
+        th_f = np.concatenate([np.delete(p, 0), sim.to_vector()])
+        ffeas = _feasible(type_name, box, ch.module, fbuild.full)
+        why = ffeas(th_f)
+        if not why:
+            break
+    else:
         raise DesignError(f"actuation {act.name!r}: with its gears snapped to {teeth} teeth the mechanism "
-                          f"{type_name} {ffeas(th_f)}")
+                          f"{type_name} fails: {why}")
+    fcb = chain_builder(ch, chain, act, fbuild, z=layer * ch.face_width)
     left = max(0.5, budget - (clock() - t0))
-    r3 = _opt(fcb, th_f, act.curve, ffeas, act.name, 10, left)
+    r3 = _opt(fcb, th_f, act.curve, ffeas, act.name, 10, left, arc)
     p, sim = fbuild.full(r3.params)
     ext = _extents(type_name, [p], [sim])[0]
     cd = CurveDesign(act, chain, type_name, p, sim, teeth, {}, layer, r3.rms, r3.max_error, r2.rms,
                      clock() - t0, len(ok), ext, box)
     cd.gears = mechanism_gears(cd, ch.module)
     if act.timed:
-        timing_profile(cd, r3.phases)
+        from mechhw.design.fit import closest_correspondence
+
+        timing_profile(cd, closest_correspondence(r3.curve, act.curve))
     return cd
+
+
+def arc_phases(curve, phases) -> np.ndarray:
+    """Phases (m,) rev spreading the points of a timed curve (m, 2) uniformly by arc length, in the
+    order of their timing ``phases`` (m,): the untimed mechanism is fitted at these."""
+    order = np.argsort(np.mod(phases, 1.0), kind="stable")
+    c = np.asarray(curve, float)[order]
+    seg = np.hypot(*(np.roll(c, -1, axis=0) - c).T)
+    out = np.empty(len(c))
+    out[order] = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / seg.sum()
+    return out
 
 
 def _box_text(box: GearBox) -> str:
     return (f"{box.size[0]:.0f} x {box.size[1]:.0f} mm at ({box.center[0]:.0f}, {box.center[1]:.0f})")
 
 
-def snap_teeth(ratio: float, distance: float, r1: float, module: float) -> tuple[tuple, float]:
+def snap_options(ratio: float, distance: float, r1: float, module: float) -> list:
     """Teeth of a mechanism's gears for omega2/omega1 = ratio (exact) near pitch radius r1 (mm) at
-    shaft distance (mm), and the shaft distance they need: (z1, z2), m (z1 + z2) / 2 for a direct
-    pair (negative ratio); (z1, z2, z_idler) and the unchanged distance with an idler (positive)."""
+    shaft distance (mm), with the shaft distance they need, nearest first: [((z1, z2), m (z1 + z2) / 2)]
+    for a direct pair (negative ratio); [((z1, z2, z_idler), distance)] with an idler (positive)."""
     from fractions import Fraction
 
     from mechhw.design.gears.involute import idler_teeth
@@ -530,19 +553,20 @@ def snap_teeth(ratio: float, distance: float, r1: float, module: float) -> tuple
     P, Q = q.numerator, q.denominator
     k_min = -(-MIN_TEETH // min(P, Q))
     if ratio < 0:
-        k = max(k_min, round(2 * distance / (module * (P + Q))))
-        return (k * P, k * Q), module * k * (P + Q) / 2
-    k = max(k_min, round(2 * r1 / (module * P)))
-    for _ in range(200):
+        k0 = max(k_min, round(2 * distance / (module * (P + Q))))
+        ks = sorted({max(k_min, k0 + dk) for dk in (0, -1, 1, -2, 2)}, key=lambda k: abs(k - k0))
+        return [((k * P, k * Q), module * k * (P + Q) / 2) for k in ks]
+    out = []
+    for k in range(max(k_min, round(2 * r1 / (module * P))), k_min - 1, -1):
         z1, z2 = k * P, k * Q
         if distance > module * (z1 + z2) / 2 + 2 * module + 1.0:
-            z3 = idler_teeth((0, 0), z1, (distance, 0), z2, module, MIN_TEETH)
-            return (z1, z2, z3), distance
-        k -= 1
-        if k < k_min:
+            out.append(((z1, z2, idler_teeth((0, 0), z1, (distance, 0), z2, module, MIN_TEETH)), distance))
+        if len(out) == 3:
             break
-    raise DesignError(f"gear pair of ratio {ratio:+g}: shafts {distance:.1f} mm apart leave no room for "
-                      f"gears of {MIN_TEETH}+ teeth and an idler on module {module:g} mm")
+    if not out:
+        raise DesignError(f"gear pair of ratio {ratio:+g}: shafts {distance:.1f} mm apart leave no room for "
+                          f"gears of {MIN_TEETH}+ teeth and an idler on module {module:g} mm")
+    return out
 
 
 def min_distance(type_name: str, module: float) -> float:

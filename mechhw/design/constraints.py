@@ -8,8 +8,10 @@ Two exact forms of the same constraints (paper Sec. 3.1):
   The rows dropped here (pin z and axis rows, point-on-line in-plane rows, locks) are
   identically zero for any planar motion, so both forms have the same solutions.
 
-Jacobians come as a fixed sparsity pattern (rows, cols) plus values (B, nnz), so one code
-path fills a dense batch (small systems) or a sparse matrix (large single systems).
+Each connection kind's rows come from its entry in ``kinds.KINDS``; a form lays the kinds'
+blocks out in table order. Jacobians come as a fixed sparsity pattern (rows, cols) plus
+values (B, nnz), so one code path fills a dense batch (small systems) or a sparse matrix
+(large single systems).
 """
 
 from __future__ import annotations
@@ -39,9 +41,9 @@ class _Form:
         self.blocks, rows, cols, row_conn = [], [], [], []
         r0 = 0
         for name, kind in KINDS.items():
-            if not kind.count(model):
-                continue
             n = kind.count(model)
+            if not n:
+                continue
             blk = self.block(kind, model, labels.get(name) or [f"{name}#{i}" for i in range(n)])
             self.blocks.append((kind, blk, r0))
             rows.append(blk.rows + r0)
@@ -56,6 +58,7 @@ class _Form:
         self.r_drv = next(r for kind, _, r in self.blocks if kind is DRIVER)
 
     def _rows(self, ev, evaluate):
+        """Residual (B, m) and Jacobian values (B, nnz) (None without ``ev.jac``) of every block."""
         C, vals = [], []
         for kind, blk, _ in self.blocks:
             c, v = evaluate(kind, ev, blk)

@@ -34,6 +34,7 @@ from mechhw.design.character import (
 )
 from mechhw.errors import GearError
 
+EXTRA_PLANE = 11  # a chain that finds no room in the train plane goes to -(1 + 11 + k) h
 NC_DISTANCE_TEETH = 48  # a timing pair's centre distance: that many modules / 2 (two ~24-tooth gears)
 
 
@@ -66,7 +67,7 @@ def _nc_pair(cd: CurveDesign, module: float):
     from mechhw.design.gears.noncircular import NoncircularPair
     from mechhw.errors import ProfileError
 
-    for scale in (1.0, 1.5, 2.0, 3.0):  # the smallest centre distance whose pitch curves take the teeth
+    for scale in (1.0, 1.5, 2.0, 3.0, 4.0):  # the smallest centre distance whose pitch curves take the teeth
         pair = NoncircularPair(cd.profile, scale * module * NC_DISTANCE_TEETH / 2)
         try:
             n, m = pair.fit_teeth(module=module)
@@ -80,7 +81,10 @@ def _nc_pair(cd: CurveDesign, module: float):
 
 
 def connect(ch: Character, designs: list) -> tuple[list, dict]:
-    """Gear train from the input to every driving gear: (gear dicts, timing pairs by actuation)."""
+    """Gear train from the input to every driving gear: (gear dicts, timing pairs by actuation).
+
+    Every driving shaft's train-plane gear is placed first, so each chain's idlers keep clear of
+    the shafts connected after it."""
     from mechhw.design.gears.train import GearTrain
     from mechhw.errors import GearTrainError
 
@@ -88,47 +92,64 @@ def connect(ch: Character, designs: list) -> tuple[list, dict]:
     zt = -h
     gt = GearTrain(module=m, face_width=h, min_teeth=17, clearance=1.0)
     gt.add_gear("input", (*ch.input, zt), 1, teeth=ch.input_teeth)
-    hubs = ["input"]
-    timing, nc_planes = {}, []
-    order = sorted(designs, key=lambda cd: float(np.hypot(*(cd.gears[f"{cd.actuation.name}_gear1"][0] - ch.input))))
-    for cd in order:
+    timing, nc_planes, nodes = {}, [], {}
+    for cd in [cd for cd in designs if cd.profile is None] + [cd for cd in designs if cd.profile is not None]:
         a = cd.actuation.name
         c1, z1 = cd.gears[f"{a}_gear1"]
-        if cd.profile is None:
-            g = f"{a}_gear1"
-            gt.add_gear(g, (*c1, cd.layer * h), 1, teeth=z1)
-            omega = 1
+        if cd.profile is None:  # gear 1 and, on its shaft, the train-plane gear
+            gt.add_gear(f"{a}_gear1", (*c1, cd.layer * h), 1, teeth=z1)
+            gt.add_gear(f"{a}_shaft", (*c1, zt), 1, teeth=ch.input_teeth)
+            gt.connect(f"{a}_gear1", f"{a}_shaft")
+            nodes[a] = f"{a}_shaft"
         else:  # timing: the driver of the non-circular pair on an auxiliary shaft turning at -1
             pair, n, mnc, r1max, r2max = _nc_pair(cd, m)
-            g = f"{a}_timing_shaft"
             aux = _aux_position(c1, pair.distance, gt, ch.input)
-            gt.add_gear(g, (*aux, zt), -1, target_radius=m * ch.input_teeth / 2)
+            gt.add_gear(f"{a}_timing_shaft", (*aux, zt), -1, teeth=ch.input_teeth)
             k = 0
             while any(_nc_clash(aux, c1, r1max, r2max, o, mnc) for o in nc_planes if o[0] == k):
                 k += 1
             nc_planes.append((k, aux, c1, r1max, r2max))
-            timing[a] = dict(pair=pair, teeth=n, module=mnc, driver_xy=aux, z=-2 * h - k * h, driver_shaft=g)
-            omega = -1
+            timing[a] = dict(pair=pair, teeth=n, module=mnc, driver_xy=aux, z=-2 * h - k * h,
+                             driver_shaft=f"{a}_timing_shaft")
+            nodes[a] = f"{a}_timing_shaft"
+    hubs, extra = ["input"], 0
+    for cd in sorted(designs, key=lambda cd: float(np.hypot(*(gt.gears[nodes[cd.actuation.name]].center[:2]
+                                                              - ch.input)))):
+        a = cd.actuation.name
+        g = nodes[a]
         last = None
-        for hub in sorted(hubs, key=lambda n: float(np.hypot(*(gt.gears[n].center[:2] - gt.gears[g].center[:2])))):
+        near = sorted(hubs, key=lambda n: float(np.hypot(*(gt.gears[n].center[:2] - gt.gears[g].center[:2]))))
+        for hub in near:
             try:
                 gt.connect(g, hub)
                 break
             except (GearTrainError, GearError) as e:
                 last = e
-        else:
-            raise DesignError(f"actuation {a!r}: its driving gear cannot be connected to the input: {last}")
-        if omega == 1:
-            hubs.append(f"{g}>{hub}")
+        else:  # crowded: a plane of its own, joined by shafts to this gear and to the nearest hub
+            hub = near[0]
+            z = zt - (EXTRA_PLANE + extra) * h
+            extra += 1
+            om = gt.gears[g].omega
+            gt.add_gear(f"{g}_up", (*gt.gears[g].center[:2], z), om, teeth=ch.input_teeth)
+            gt.add_gear(f"{hub}_up{extra}", (*gt.gears[hub].center[:2], z), 1, teeth=ch.input_teeth)
+            try:
+                gt.connect(g, f"{g}_up")
+                gt.connect(hub, f"{hub}_up{extra}")
+                gt.connect(f"{g}_up", f"{hub}_up{extra}")
+            except (GearTrainError, GearError) as e:
+                raise DesignError(f"actuation {a!r}: its driving gear cannot be connected to the input: in the "
+                                  f"train plane: {last}; in a plane of its own: {e}") from None
+        if cd.profile is None:
+            hubs.append(g)
     gears = gt.result()
     ren = {gd["name"]: _safe(gd["name"]) for gd in gears}
     for gd in gears:
         gd["name"] = ren[gd["name"]]
         gd["meshes_with"] = [ren[x] for x in gd["meshes_with"]]
         gd["shaft"] = ren.get(gd["shaft"], gd["shaft"])
-        gd["role"] = "input" if gd["name"] == "input" else ("driving" if gd["name"].endswith("_gear1") else gd["role"])
-    for t in timing.values():
-        t["driver_shaft"] = ren[t["driver_shaft"]]
+        gd["role"] = ("input" if gd["name"] == "input" else "driving" if gd["name"].endswith("_gear1") else
+                      "shaft" if gd["name"].endswith(("_shaft", "_up")) or "_up" in gd["name"] and gd["role"] == "given"
+                      else gd["role"])
     return gears, timing
 
 

@@ -3,16 +3,15 @@
 ``KINDS`` maps the file name of a kind (``type = "pin"``) to its entry, in the order the
 constraint rows are laid out. An entry holds, for its kind:
 
-* the user dataclass (``mechhw.design.assembly``), a message label and the components it joins;
-* its assembly-file fields: the keys, a reader (from a TOML table, through the typed reader
-  of ``mechhw.files.assembly``) and a writer (to a plain dict for tomli-w);
-* compilation into the ``Model`` index arrays and batched ``Params`` arrays, and how it reads
-  on the drawn-pose planarity test;
-* its constraint rows and analytic Jacobians in both forms of ``constraints`` (planar
-  (x, y, alpha) and spatial (T, gamma, beta, alpha)), as a fixed sparsity pattern plus
-  values (B, nnz);
-* how it is renamed (assemblies merged from parts) and how its phase offset follows a
-  placement (``placement.place_assembly``).
+* the user dataclass (``mechhw.design.assembly``), a message label, the components it joins,
+  how it is renamed (assemblies merged from parts) and how its phase offset follows a
+  placement (``placement.place_assembly``);
+* its assembly-file keys, reader (through ``mechhw.files.assembly``'s typed reader) and
+  writer (to a plain dict for tomli-w);
+* compilation into ``Model`` index arrays and batched ``Params`` arrays, and its part of the
+  drawn-pose planarity test;
+* its rows and analytic Jacobians in both forms of ``constraints`` (planar (x, y, alpha) and
+  spatial (T, gamma, beta, alpha)): a fixed sparsity pattern plus values (B, nnz).
 
 The closed-form plan (``plan``) reads the index arrays named in each entry's ``model_fields``
 and ``param_fields``. A new kind (a gear pair, a bevel pair) is a new entry here, its
@@ -66,7 +65,7 @@ def _rep(labels, n) -> list[str]:
 
 
 class Kind:
-    """The interface of a table entry (see the module docstring)."""
+    """The interface of a table entry (see the module docstring); one instance per kind."""
 
     name: str
     cls: type
@@ -76,13 +75,12 @@ class Kind:
 
     # --- user model -----------------------------------------------------------------------
     def components(self, conn) -> tuple[str, ...]:
+        """Names of the components the connection joins."""
         raise NotImplementedError
 
     def label(self, conn, k: int) -> str:
-        return f"{self.name}#{k} " + "-".join(self.refs(conn))
-
-    def refs(self, conn) -> tuple[str, ...]:
-        return self.components(conn)
+        """A short name for messages: ``pin#2 crank.B-coupler.B``, ``driver#5 crank``."""
+        return f"{self.name}#{k} " + "-".join(self.components(conn))
 
     def rename(self, conn, point, comp):
         """A copy with point references mapped by ``point(PointRef)`` and component names by ``comp(str)``."""
@@ -95,19 +93,23 @@ class Kind:
 
     # --- files ----------------------------------------------------------------------------
     def read(self, r, table: dict, where: str, point_ref, comp_ref):
+        """The connection from its file table (``r``: the typed reader; errors name ``where``)."""
         raise NotImplementedError
 
     def write(self, conn, k: int) -> dict:
+        """The connection's file table (file units); ValueError if the format cannot say it."""
         raise NotImplementedError
 
     # --- compilation ----------------------------------------------------------------------
     def compile(self, conn, cx, label: str):
+        """An entry (tuple) of indices and numbers, through ``cx`` (point/component lookups)."""
         raise NotImplementedError
 
     def spatial_rows(self, entry) -> int:
         raise NotImplementedError
 
     def arrays(self, entries: list) -> tuple[dict, dict]:
+        """Model fields and Params fields (batch 1) of this kind's entries, in compile order."""
         raise NotImplementedError
 
     def planar_ok(self, model, p, z) -> bool:
@@ -117,14 +119,30 @@ class Kind:
     def count(self, model) -> int:
         return len(getattr(model, self.model_fields[0]))
 
+    # --- rows: a Block (pattern, labels) per form, and C (B, m_k) with Jacobian values ----
+    def planar_block(self, model, labels) -> Block:
+        raise NotImplementedError
+
+    def planar_eval(self, ev, blk: Block):
+        """(C (B, m_k), [values (B, k) in pattern order]) at planar states ``ev.S`` (B, N, 3)."""
+        raise NotImplementedError
+
+    def spatial_block(self, model, labels) -> Block:
+        raise NotImplementedError
+
+    def spatial_eval(self, ev, blk: Block):
+        """(C (B, m_k), [values]) at charted spatial states ``ev.S`` (B, N, 6)."""
+        raise NotImplementedError
+
 
 # ----- pin and point on line: two points ----------------------------------------------------------
 class _TwoPoints(Kind):
     def components(self, conn):
         return (conn.a.component, conn.b.component)
 
-    def refs(self, conn):
-        return (str(conn.a), str(conn.b))
+    def label(self, conn, k):
+        a, b = conn.a, conn.b
+        return f"{self.name}#{k} {a.component}.{a.point}-{b.component}.{b.point}"
 
     def _points(self, conn, cx, label):
         pa, pb = cx.pref(conn.a, label), cx.pref(conn.b, label)
@@ -343,17 +361,15 @@ class PointOnLineKind(_TwoPoints):
 
 
 # ----- one-row and fixed-state kinds: the same rows in both forms, on the phase column ---------------
-def gear_phase(model, alpha_b: np.ndarray, ratio: np.ndarray, axis: int = -1):
-    """f(alpha_b) and df/dalpha_b of every phase connection (phase index on ``axis``):
-    ratio * alpha_b, or the connection's profile where it has one."""
+def gear_phase(model, alpha_b: np.ndarray, ratio: np.ndarray):
+    """f(alpha_b) and df/dalpha_b, (B, nph) each, of every phase connection at phases of
+    their b sides alpha_b (B, nph) rad: ratio * alpha_b, or the connection's profile."""
     f = alpha_b * ratio
     df = np.broadcast_to(ratio, alpha_b.shape).copy()
     for k, prof in enumerate(model.ph_profile):
         if prof is not None:
-            sl = [slice(None)] * alpha_b.ndim
-            sl[axis] = k
-            v, d = prof(alpha_b[tuple(sl)])
-            f[tuple(sl)], df[tuple(sl)] = np.asarray(v, float), np.asarray(d, float)
+            v, d = prof(alpha_b[:, k])
+            f[:, k], df[:, k] = np.asarray(v, float), np.asarray(d, float)
     return f, df
 
 
@@ -378,7 +394,7 @@ def profile_from_samples(alpha_in, alpha_out):
 
 
 class _OneRow(Kind):
-    """Kinds whose rows are on the phase column of each component (``ev.alpha``)."""
+    """Kinds whose rows are on the phase column of each component (``ev.alpha``), both forms."""
 
     def planar_block(self, m, labels):
         return self.block(m, labels, 3)
@@ -386,11 +402,8 @@ class _OneRow(Kind):
     def spatial_block(self, m, labels):
         return self.block(m, labels, 6)
 
-    def planar_eval(self, ev, blk):
-        return self.eval(ev, blk)
-
-    def spatial_eval(self, ev, blk):
-        return self.eval(ev, blk)
+    def spatial_eval(self, ev, blk):  # the same rows on the phase column
+        return self.planar_eval(ev, blk)
 
 
 class PhaseKind(_OneRow):
@@ -459,7 +472,7 @@ class PhaseKind(_OneRow):
         r = np.arange(len(m.ph_a))
         return Block(_cat([r, r]), _cat([dof * m.ph_a + dof - 1, dof * m.ph_b + dof - 1]), list(labels))
 
-    def eval(self, ev, blk):
+    def planar_eval(self, ev, blk):
         m, S, p, al = ev.model, ev.S, ev.p, ev.alpha
         f, df = gear_phase(m, S[:, m.ph_b, al], p.ph_ratio)
         C = S[:, m.ph_a, al] - p.ph_offset - f
@@ -516,7 +529,7 @@ class FixedKind(_OneRow):
         out = [lab for lab, ds in zip(labels, dims) for _ in ds]
         return Block(np.arange(len(cols)), cols, out, {"cols": cols, "src": _ints(src)})
 
-    def eval(self, ev, blk):
+    def planar_eval(self, ev, blk):
         B = ev.B
         C = ev.S.reshape(B, -1)[:, blk.data["cols"]] - ev.p.fx_state.reshape(B, -1)[:, blk.data["src"]]
         return C, ([np.ones((B, len(blk.data["cols"])))] if ev.jac else [])
@@ -562,7 +575,7 @@ class DriverKind(_OneRow):
     def block(self, m, labels, dof):
         return Block(np.arange(len(m.drv_comp)), _ints(dof * m.drv_comp + dof - 1), list(labels))
 
-    def eval(self, ev, blk):
+    def planar_eval(self, ev, blk):
         m = ev.model
         C = ev.S[:, m.drv_comp, ev.alpha] - ev.theta
         return C, ([np.ones((ev.B, len(m.drv_comp)))] if ev.jac else [])

@@ -16,7 +16,7 @@ Two halves:
   :func:`layer_z` places the layers; :func:`planar_collisions` checks a layered design in
   3-D at every sampled phase (a non-planar one can still collide).
 
-python-sat and shapely are optional: imported on first use (extra ``build``).
+python-sat and shapely are optional: imported on first use (extra ``sat``).
 Lengths mm, phases in revolutions of the input.
 """
 
@@ -27,20 +27,9 @@ import time
 
 import numpy as np
 
-from mechhw.errors import MechhwError, require
+from mechhw.errors import LayeringInfeasible, require
 
-EXTRA = "build"
-
-
-class LayeringInfeasible(MechhwError):
-    """No layer assignment satisfies the instance, whatever the layer count."""
-
-    exit_code = 3
-
-    def __init__(self, n: int, detail: str = ""):
-        self.n = n
-        super().__init__(f"no collision-free layering exists: unsatisfiable even with one layer per "
-                         f"component ({n}){': ' + detail if detail else ''}")
+EXTRA = "sat"  # python-sat and shapely (the lead adds shapely to this extra)
 
 
 # ----- the abstract instance ------------------------------------------------------------------

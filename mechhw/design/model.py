@@ -178,18 +178,18 @@ def compile_assembly(asm: Assembly) -> Model:
         raise AssemblyError("two components share a name")
     entries: dict[str, list] = {name: [] for name in KINDS}
     labels: dict[str, list[str]] = {name: [] for name in KINDS}
+    rows_of: dict[str, list[str]] = {name: [] for name in KINDS}  # spatial rows, grouped by kind
     for k, c in enumerate(asm.all_connections()):
         kind = kind_of(c)
         label = kind.label(c, k)
         entry = kind.compile(c, cx, label)
         entries[kind.name].append(entry)
         labels[kind.name].append(label)
+        rows_of[kind.name] += [label] * kind.spatial_rows(entry)
     if not entries["driver"]:
         raise AssemblyError("no input driver: add a connection of type 'driver'")
     marker_point = [cx.pref(m.point, f"marker {m.name}") for m in asm.markers]
-    # constraint rows grouped by kind, in table order
-    rows = [lab for name in KINDS for lab, e in zip(labels[name], entries[name])
-            for _ in range(KINDS[name].spatial_rows(e))]
+    rows = [lab for name in KINDS for lab in rows_of[name]]  # in table order
 
     n = len(asm.components)
     com = np.array([c.centre_of_mass() for c in asm.components]).reshape(n, 3)

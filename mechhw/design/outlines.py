@@ -71,11 +71,13 @@ def polygon_outline(vertices) -> np.ndarray:
     return v if area2 > 0 else v[::-1]
 
 
-def component_outlines(model, width: float, gears: dict | None = None, polygons: dict | None = None) -> list[np.ndarray]:
+def component_outlines(model, width: float, gears: dict | None = None, polygons: dict | None = None,
+                       segments: int = SEGMENTS) -> list[np.ndarray]:
     """Outline (h_i, 2) of every component of a compiled model, in ``model.comp_names`` order.
 
     ``gears`` {name: (centre (2,), tip radius)} and ``polygons`` {name: vertices (h, 2)}
-    override the default (a link of print ``width`` mm around the component's points).
+    override the default (a link of print ``width`` mm around the component's points);
+    ``segments`` vertices per full circle.
     A component with no points and no override gets a disc of ``width`` about its origin.
     """
     gears, polygons = gears or {}, polygons or {}
@@ -86,8 +88,8 @@ def component_outlines(model, width: float, gears: dict | None = None, polygons:
             out.append(polygon_outline(polygons[name]))
         elif name in gears:
             centre, r = gears[name]
-            out.append(gear_outline(centre, r))
+            out.append(gear_outline(centre, r, 2 * segments))
         else:
             pts = local[model.point_comp == i, :2]
-            out.append(link_outline(pts if len(pts) else np.zeros((1, 2)), width))
+            out.append(link_outline(pts if len(pts) else np.zeros((1, 2)), width, segments))
     return out

@@ -285,6 +285,8 @@ class PlanRunner:
 
     def angles(self, p: Params, theta: np.ndarray) -> np.ndarray:
         """Phases (B, T, K) rad of ``plan.angle_comps`` at driver angles theta (B, T, ndrv)."""
+        if self.plan.drivers_only:
+            return np.ascontiguousarray(theta, float)  # the drivers' own angles, in driver order
         m = self.model
         B, T = theta.shape[:2]
         known: dict[int, np.ndarray] = {}
@@ -305,8 +307,6 @@ class PlanRunner:
                 else:
                     known[a] = off + r * known[b]
         comps = self.plan.angle_comps
-        if self.plan.drivers_only:
-            return np.ascontiguousarray(theta, float)  # the drivers' own angles, in driver order
         out = np.empty((B, T, len(comps)))
         for k, c in enumerate(comps):
             out[..., k] = known[int(c)]
@@ -408,10 +408,11 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, 
             for n in range(ops.shape[0]):
                 k = ops[n, 0]
                 if k == _FIXED:
-                    c, i = ops[n, 1], ops[n, 2]
-                    X[c] = fx[b, i, 0] + 1j * fx[b, i, 1]
-                    A[c] = fx[b, i, 5]
-                    R[c] = np.cos(A[c]) + 1j * np.sin(A[c])
+                    if t == 0 or not complete:  # constant over the cycle; nothing overwrites it
+                        c, i = ops[n, 1], ops[n, 2]
+                        X[c] = fx[b, i, 0] + 1j * fx[b, i, 1]
+                        A[c] = fx[b, i, 5]
+                        R[c] = np.cos(A[c]) + 1j * np.sin(A[c])
                 elif k == _ANGLE:
                     c = ops[n, 1]
                     A[c] = ang[b, t, ops[n, 2]]

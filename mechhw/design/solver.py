@@ -241,20 +241,21 @@ class _Solver:
         th_cycle = self.theta(t)  # (B, T, ndrv)
         th_drawn = p.state0[:, m.drv_comp, 5]  # (B, ndrv)
         npath = int(np.ceil(np.max(np.abs(th_cycle[:, 0] - th_drawn)) / PATH_STEP)) if B else 0
-        lam = np.linspace(0.0, 1.0, npath + 1)[1:]
+        lam = np.arange(1, npath + 1) / npath if npath else np.zeros(0)  # (0, 1], npath steps
         th_path = th_drawn[:, None] + lam[None, :, None] * (th_cycle[:, :1] - th_drawn[:, None])
         if self.complete:
             # one evaluation of the plan: the drawn pose (driver at its drawn angle), the
             # path from it to phase 0, and the cycle
             th_all = np.concatenate([th_drawn[:, None], th_path, th_cycle], axis=1)
-            ordered = T == 1 or (np.all(np.diff(t) > 0) and np.max(np.diff(t)) <= 0.125)
+            dt = np.diff(t)
+            ordered = T == 1 or bool(dt.min() > 0 and dt.max() <= 0.125)
             r = self.runner.run(p, th_all, self.signs, spatial=True, unwrap=ordered, residual=True, markers=True)
             S_all, bad = r.states, self.check_residual(r)
             S_drawn, ok0 = S_all[:, 0][..., [0, 1, 5]], ~bad[:, 0]
             self.start_checks(failures, S_drawn, ok0, th_drawn, check_rank)
             S_cycle, charts = None, None
             S6, markers = S_all[:, 1 + npath:], r.markers[:, 1 + npath:]
-            for b in np.flatnonzero(bad.any(1) & ok0):
+            for b in np.flatnonzero(bad.any(1) & ok0) if bad.any() else ():
                 k = int(np.argmax(bad[b]))
                 failures[b] = self.lockup_error(b, t, k - 1 - npath, S_all[b, k][..., [0, 1, 5]], th_all[b, k])
         else:
@@ -285,10 +286,11 @@ class _Solver:
         if not self.complete:
             S6 = self.to_spatial(S_cycle, p) if charts is None else plain_states(S_cycle, charts)
             markers = marker_positions(m, S6)
-        S6[~okm] = np.nan
-        for a in (S_cycle, charts, markers):
-            if a is not None:
-                a[~okm] = np.nan
+        if not okm.all():
+            S6[~okm] = np.nan
+            for a in (S_cycle, charts, markers):
+                if a is not None:
+                    a[~okm] = np.nan
         return BatchResult(m, t, S6, markers, okm, failures, S_cycle, charts)
 
     # ----- pieces --------------------------------------------------------------------------

@@ -11,7 +11,7 @@ proposed automatically (greedy cover of the shafts) or given as a list of slices
 
 Occupancy is kept per component as a 2-D footprint (n, nx, ny) and a z-index range
 (n, 2), which makes a column query a small numpy reduction. shapely is imported on first
-use (extra ``build``).
+use (extra ``sat``).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 
 from mechhw.errors import require
 
-EXTRA = "build"
+EXTRA = "sat"  # shapely (the lead adds it to this extra, beside python-sat)
 
 
 @dataclasses.dataclass

@@ -19,8 +19,9 @@ import numpy as np
 from mechhw.design.assembly import Assembly
 from mechhw.errors import InputError
 
-__all__ = ["HardwareSession", "Proposal", "Scene", "device_files", "gallery", "load_scene", "optimize_match",
-           "profile_pair", "run", "save_design", "save_profile", "scene_from_assembly", "write_png"]
+__all__ = ["CharacterDrawing", "HardwareSession", "Layers", "layer_scene", "Proposal", "Scene", "character_drawing", "design_character",
+           "device_files", "file_kind", "gallery", "load_design", "load_scene", "optimize_match", "profile_pair", "run",
+           "save_design", "save_profile", "scene_from_assembly", "with_curve", "write_png"]
 
 STEPS = 360  # phases per cycle of a scene
 DEFAULT_DEVICE = "sim-xm430.toml"
@@ -102,6 +103,75 @@ def load_scene(path, steps: int = STEPS) -> Scene:
     return scene_from_assembly(load_assembly(p), p, steps)
 
 
+def file_kind(path) -> str:
+    """"character" for a character TOML (``[[parts]]``), else "assembly" (InputError if unreadable)."""
+    from mechhw.files.toml import read_toml
+
+    data = read_toml(path)
+    return "character" if "parts" in data and "components" not in data else "assembly"
+
+
+def load_design(path, steps: int = STEPS):
+    """A Scene for an assembly / design TOML, or a Character for a character TOML."""
+    if file_kind(path) == "character":
+        from mechhw.files.character import load_character
+
+        return load_character(path)
+    return load_scene(path, steps)
+
+
+@dataclasses.dataclass
+class CharacterDrawing:
+    """A character at its drawn pose: part outlines (n_i, 2) mm, pins (k, 2), the input axis
+    (2,), and per actuation (name, "part.point" of its marker, marker (2,), curve (m, 2))."""
+
+    name: str
+    parts: list  # (name, outline, is_body)
+    points: dict  # "part.point" -> (2,) mm
+    pins: np.ndarray
+    input: np.ndarray
+    actuations: list
+
+    def bounds(self) -> np.ndarray:
+        xy = np.concatenate([o for _, o, _ in self.parts] + [c for *_, c in self.actuations] + [self.input[None]])
+        return np.concatenate([xy.min(0), xy.max(0)])
+
+
+def character_drawing(ch) -> CharacterDrawing:
+    """What the view draws of a ``design.character.Character``."""
+    pts = {f"{p.name}.{k}": np.asarray(v, float)[:2] for p in ch.parts for k, v in p.points.items()}
+    pins = np.array([pts[f"{q.a.component}.{q.a.point}"] for q in ch.pins]).reshape(-1, 2)
+    acts = []
+    for a in ch.actuations:
+        key = f"{a.marker.component}.{a.marker.point}"
+        acts.append((a.name, key, pts[key], np.asarray(a.curve, float)))
+    return CharacterDrawing(ch.name, [(p.name, np.asarray(p.outline, float), p.name == ch.body) for p in ch.parts],
+                            pts, pins, np.asarray(ch.input, float)[:2], acts)
+
+
+def with_curve(ch, marker: str, curve):
+    """A copy of character ``ch`` whose actuation at ``marker`` ("part.point") follows
+    ``curve`` (m, 2) mm (untimed); KeyError if no actuation has that marker."""
+    acts = list(ch.actuations)
+    for i, a in enumerate(acts):
+        if f"{a.marker.component}.{a.marker.point}" == marker:
+            acts[i] = dataclasses.replace(a, curve=np.asarray(curve, float), phases=None)
+            return dataclasses.replace(ch, actuations=acts)
+    raise KeyError(marker)
+
+
+def design_character(ch, progress: Callable[[float, str], None] | None = None, cancel=None) -> Scene:
+    """Design the whole character (``drivetrain.design``: a mechanism per actuation, one gear
+    train to the input) and simulate the one assembly. ``cancel`` is not honoured yet:
+    the design runs to its end."""
+    from mechhw.design.drivetrain import design
+
+    say = None if progress is None else (lambda done, total, msg: progress(done / max(total, 1), msg))
+    des = design(ch, database(), progress=say)
+    des.assembly.name = des.assembly.name or ch.name
+    return scene_from_assembly(des.assembly)
+
+
 def save_design(asm: Assembly, path) -> Path:
     """Write the design as the assembly TOML the CLI reads (atomically)."""
     from mechhw.files.assembly import write_assembly
@@ -137,6 +207,8 @@ def gallery(points, k: int = 6, types=None, db=None) -> list:
     """The k best database matches (distinct types) of a sketched closed curve (m, 2) mm, best
     first: ``database.Match`` with ``curve`` (n, 2) the match's traced curve placed on the sketch."""
     from mechhw.design import database as dbq
+    from mechhw.design import synthesis  # noqa: F401  (imported on the gallery's worker: the
+    # optimization that follows then starts without holding the GIL for its imports)
 
     pts = np.asarray(points, float)
     if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 8:
@@ -182,6 +254,40 @@ def optimize_match(match, target, time_limit: float = 5.0, maxiter: int = 60, ou
     asm = place_assembly(mt.build(r.params), r.similarity, r.phase_shift)
     asm.name = f"synthesized_{match.type}"
     return Proposal(match.type, asm, scene_from_assembly(asm), r, mt.marker)
+
+
+# ----- layering -------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class Layers:
+    """A layer per moving component of a scene: ``layer[comp index]``; the solver's Result;
+    the colliding pairs (E, 2) of component indices it separated."""
+
+    layer: dict
+    result: object  # layering.Result
+    pairs: np.ndarray
+
+    def summary(self) -> str:
+        r = self.result
+        return (f"{r.count} layers, pin length {r.pin_length}{' (optimal)' if r.optimal else ''}, "
+                f"{len(self.pairs)} colliding pairs, {r.seconds * 1e3:.0f} ms")
+
+
+def layer_scene(scene: Scene, width: float = 6.0, clearance: float = 0.5, progress=None, cancel=None) -> Layers:
+    """Collision sets of the scene's components over its cycle (links ``width`` mm wide,
+    ``clearance`` mm apart) and the fewest layers that separate them (paper Sec. 6.2;
+    needs the ``build`` extra: shapely, python-sat)."""
+    from mechhw.design import layering
+    from mechhw.design.outlines import component_outlines
+
+    outlines = component_outlines(scene.traj.model, width)
+    if progress:
+        progress(0.3, "collision sets over the cycle")
+    col = layering.collision_sets(scene.traj, outlines, clearance=clearance)
+    if progress:
+        progress(0.6, f"{len(col.pairs())} colliding pairs: solving the layers")
+    res = layering.solve(col.instance())
+    comp = [int(c) for c in col.comp]
+    return Layers({c: int(v) for c, v in zip(comp, res.layers)}, res, np.array(comp, int)[col.pairs()].reshape(-1, 2))
 
 
 # ----- timing profile -> non-circular pair ----------------------------------------------------------
@@ -280,9 +386,9 @@ def write_png(path, data: bytes) -> Path:
 
 def run(file=None, screenshot=None, size: tuple[int, int] = (1440, 900), tab: str | None = None,
         argv: list[str] | None = None) -> int:
-    """Open the designer on ``file`` (an assembly TOML); with ``screenshot`` render the
+    """Open the designer on ``file`` (an assembly or character TOML); with ``screenshot`` render the
     window at ``size`` (px, at least 1280 x 800) to that PNG and exit instead of showing it.
-    ``tab``: the side panel to show (sketch, hardware, gears)."""
+    ``tab``: the side panel to show (sketch, hardware, gears, layers)."""
     import os
 
     if screenshot is not None:
@@ -291,14 +397,16 @@ def run(file=None, screenshot=None, size: tuple[int, int] = (1440, 900), tab: st
         os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
         if size[0] < 1280 or size[1] < 800:
             raise InputError("<command line>", "--size", f"at least 1280x800, got {size[0]}x{size[1]}")
-    scene = load_scene(file) if file else None  # bad input fails here, before any window
+    design = load_design(file) if file else None  # bad input fails here, before any window
     from mechhw.ui.app import application
     from mechhw.ui.window import MainWindow
 
     app = application(argv)
     win = MainWindow()
-    if scene is not None:
-        win.document.open_scene(scene)
+    if isinstance(design, Scene):
+        win.document.open_scene(design)
+    elif design is not None:
+        win.document.open_character(design, file)
     if tab:
         win.show_tab(tab)
     win.resize(*size)

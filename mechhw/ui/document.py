@@ -1,8 +1,9 @@
 """The open design and every edit to it, each edit one QUndoCommand on the document's stack.
 
 Edits: the sketched target curve (m, 2) mm, the picked actuation point ("comp.point"), the
-design itself (keeping an optimized mechanism), the timing profile samples (rev). The
-current phase (rev) is view state, not an edit. Opening a file starts a fresh history.
+design itself (keeping an optimized mechanism or a designed character), a character's
+actuation curves, the timing profile samples (rev). The current phase (rev) is view
+state, not an edit. Opening a file starts a fresh history.
 """
 
 from __future__ import annotations
@@ -51,14 +52,16 @@ class Document(QObject):
     profileChanged = Signal()
     phaseChanged = Signal(float)
     fileChanged = Signal()
+    characterChanged = Signal()
 
     _SIGNALS = {"scene": "sceneChanged", "target": "targetChanged", "actuation": "actuationChanged",
-                "profile": "profileChanged"}
+                "profile": "profileChanged", "character": "characterChanged"}
 
     def __init__(self, parent=None):
         super().__init__(parent)
         self.undo = QUndoStack(self)
         self.scene = None
+        self.character = None  # a design.character.Character, when a character file is open
         self.path: Path | None = None
         self.target: np.ndarray | None = None
         self.actuation: str | None = None
@@ -77,15 +80,33 @@ class Document(QObject):
 
     # ----- files ------------------------------------------------------------------------------------------
     def open_path(self, path) -> None:
-        """Read and simulate a design file (raises InputError / AssemblyError, leaving the
-        current design untouched)."""
-        self.open_scene(jobs.load_scene(path))
+        """Read an assembly (simulated) or a character file (raises InputError /
+        AssemblyError, leaving the current design untouched)."""
+        d = jobs.load_design(path)
+        if isinstance(d, jobs.Scene):
+            self.open_scene(d)
+        else:
+            self.open_character(d, path)
+
+    def open_character(self, character, path=None) -> None:
+        """Show a character at its drawn pose (new history); designing it gives the scene."""
+        self.open_scene(None)
+        self.character = character
+        self.path = Path(path) if path else None
+        self.characterChanged.emit()
+        self.fileChanged.emit()
+
+    @property
+    def drawing(self):
+        """The open character as a ``jobs.gui.CharacterDrawing``, or None."""
+        return None if self.character is None else jobs.character_drawing(self.character)
 
     def open_scene(self, scene) -> None:
         """Show ``scene`` as a freshly opened design (new history)."""
         self.undo.clear()
-        self.scene, self.target, self.actuation = scene, None, None
+        self.scene, self.target, self.actuation, self.character = scene, None, None, None
         self.path = scene.source if scene is not None else None
+        self.characterChanged.emit()
         self.sceneChanged.emit()
         self.targetChanged.emit()
         self.actuationChanged.emit()
@@ -120,6 +141,15 @@ class Document(QObject):
     def keep(self, scene) -> None:
         """Replace the design by ``scene`` (an optimized mechanism)."""
         self.undo.push(_Set(self, "scene", scene, f"keep {scene.name}"))
+
+    def set_actuation_curve(self, marker: str, pts) -> None:
+        """A character's actuation at ``marker`` gets the curve ``pts`` (m, 2) mm, which is
+        also the sketch target: one undo step."""
+        new = jobs.with_curve(self.character, marker, pts)
+        self.undo.beginMacro(f"sketch the curve of {marker}")
+        self.undo.push(_Set(self, "character", new, "actuation curve"))
+        self.set_target(pts)
+        self.undo.endMacro()
 
     def set_profile(self, alpha1, alpha2, merge_id: int = -1) -> None:
         value = (np.array(alpha1, float), np.array(alpha2, float))

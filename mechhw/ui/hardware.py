@@ -68,7 +68,7 @@ class TorquePlot(QWidget):
         p.setPen(QColor("#333"))
         p.drawText(4, 22, f"{hi:.2g}")
         p.drawText(4, h - 20, f"{lo:.2g}")
-        p.drawText(m, h - 4, "torque [N m] against input phase [rev]: predicted (line), measured (dots)")
+        p.drawText(m, h - 4, "torque N m over the cycle: predicted (line), measured (red)")
         if self.curve is not None:
             u, t = self.curve
             p.setPen(QPen(QColor("#1f77b4"), 2))

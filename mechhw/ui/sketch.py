@@ -3,7 +3,9 @@
 The gallery holds the best database matches of the sketch (one per mechanism type), each
 drawn as its traced curve over the sketch. The picked match is optimized on a worker thread
 (progress bar, cancel); the result is compared with the target in the view and either kept
-(it becomes the design, undoable) or reverted.
+(it becomes the design, undoable) or reverted. With a character open, a sketch made after
+picking an actuation's marker replaces that actuation's curve, and "Design character" runs
+the whole character design on a worker (it cannot be cancelled yet).
 """
 
 from __future__ import annotations
@@ -57,11 +59,15 @@ class SketchPanel(QWidget):
         self.matches: list = []
         self.proposal = None
         self._worker: Worker | None = None
+        self._cancellable = True
+        self._for = None  # the target the running gallery / optimization works on
+        self._again = False  # the target changed while a worker ran: search again after it
 
         self.pick_btn = QPushButton("Pick actuation point")
         self.sketch_btn = QPushButton("Sketch curve")
         self.clear_btn = QPushButton("Clear sketch")
         self.find_btn = QPushButton("Find matches")
+        self.design_btn = QPushButton("Design character")
         self.gallery = QListWidget()
         self.gallery.setViewMode(QListWidget.IconMode)
         self.gallery.setIconSize(THUMB)
@@ -95,6 +101,7 @@ class SketchPanel(QWidget):
         lay = QVBoxLayout(self)
         lay.addLayout(row1)
         lay.addWidget(self.find_btn)
+        lay.addWidget(self.design_btn)
         lay.addWidget(QLabel("Gallery: best database matches, one per mechanism type"))
         lay.addWidget(self.gallery, 1)
         lay.addLayout(form)
@@ -107,6 +114,7 @@ class SketchPanel(QWidget):
         self.sketch_btn.clicked.connect(lambda: self.view.set_mode("sketch"))
         self.clear_btn.clicked.connect(lambda: self.doc.set_target(None))
         self.find_btn.clicked.connect(self.find_matches)
+        self.design_btn.clicked.connect(self.design_character)
         self.optimize_btn.clicked.connect(self.optimize)
         self.cancel_btn.clicked.connect(self.cancel)
         self.keep_btn.clicked.connect(self.keep)
@@ -116,6 +124,8 @@ class SketchPanel(QWidget):
         self.view.picked.connect(self.doc.set_actuation)
         self.doc.targetChanged.connect(self._on_target_changed)
         self.doc.actuationChanged.connect(self._on_actuation)
+        self.doc.characterChanged.connect(self._update_buttons)
+        self.doc.sceneChanged.connect(self._update_buttons)
         self._update_buttons()
 
     # ----- state --------------------------------------------------------------------------------------
@@ -127,7 +137,8 @@ class SketchPanel(QWidget):
         has_target = self.doc.target is not None
         self.find_btn.setEnabled(has_target and not self.running)
         self.optimize_btn.setEnabled(has_target and self.gallery.currentRow() >= 0 and not self.running)
-        self.cancel_btn.setEnabled(self.running)
+        self.cancel_btn.setEnabled(self.running and self._cancellable)
+        self.design_btn.setEnabled(self.doc.character is not None and self.doc.scene is None and not self.running)
         self.keep_btn.setEnabled(self.proposal is not None and not self.running)
         self.revert_btn.setEnabled(self.proposal is not None and not self.running)
 
@@ -141,20 +152,29 @@ class SketchPanel(QWidget):
         self.view.set_overlays(ov)
 
     def _on_sketched(self, pts) -> None:
-        self.doc.set_target(pts)
+        d = self.doc.drawing
+        if d is not None and self.doc.scene is None and self.doc.actuation in {a[1] for a in d.actuations}:
+            self.doc.set_actuation_curve(self.doc.actuation, pts)
+        else:
+            self.doc.set_target(pts)
 
     def _on_target_changed(self) -> None:
         self.view.set_target(self.doc.target)
         self.matches, self.proposal = [], None
         self.gallery.clear()
         self._overlays()
-        if self.doc.target is not None and not self.running:
-            self.find_matches()
+        if self.doc.target is not None:
+            if self.running:
+                self._again = True
+            else:
+                self.find_matches()
         self._update_buttons()
 
     def _on_actuation(self) -> None:
         self.view.set_actuation(self.doc.actuation)
-        if self.doc.actuation:
+        if self.doc.actuation and self.doc.scene is None:
+            self.status.setText(f"{self.doc.actuation} picked: sketch to replace its actuation curve.")
+        elif self.doc.actuation:
             self.status.setText(f"Actuation point {self.doc.actuation}: its current path is dashed; "
                                 "sketch the curve it should trace.")
 
@@ -167,9 +187,12 @@ class SketchPanel(QWidget):
         if self.doc.target is None or self.running:
             return
         self.status.setText("Searching the motion database...")
+        self._for = self.doc.target
         self._start(Worker(jobs.gallery, self.doc.target, with_callbacks=False, k=6), self._on_gallery)
 
     def _on_gallery(self, matches) -> None:
+        if self.doc.target is not self._for:  # the sketch changed meanwhile: stale
+            return
         self.matches = list(matches)
         self.gallery.clear()
         for m in self.matches:
@@ -180,6 +203,19 @@ class SketchPanel(QWidget):
         if self.matches:
             self.gallery.setCurrentRow(0)
 
+    # ----- character ---------------------------------------------------------------------------------------------
+    def design_character(self) -> None:
+        if self.running or self.doc.character is None:
+            return
+        self.progress.setValue(0)
+        self.status.setText(f"Designing {self.doc.character.name}: a mechanism per curve, then the gear train...")
+        self._start(Worker(jobs.design_character, self.doc.character), self._on_designed, cancellable=False)
+
+    def _on_designed(self, scene) -> None:
+        self.progress.setValue(1000)
+        self.doc.keep(scene)
+        self.status.setText(f"Designed: {len(scene.comp_names)} components; play it, or Edit > Undo.")
+
     # ----- optimize ------------------------------------------------------------------------------------------
     def optimize(self) -> None:
         row = self.gallery.currentRow()
@@ -188,6 +224,7 @@ class SketchPanel(QWidget):
         self.proposal = None
         self.progress.setValue(0)
         self.status.setText(f"Optimizing {self.matches[row].type}...")
+        self._for = self.doc.target
         self._start(Worker(jobs.optimize_match, self.matches[row], self.doc.target,
                            time_limit=float(self.budget.value())), self._on_optimized)
 
@@ -201,6 +238,8 @@ class SketchPanel(QWidget):
         self.status.setText(msg)
 
     def _on_optimized(self, proposal) -> None:
+        if self.doc.target is not self._for:
+            return
         self.proposal = proposal
         self.progress.setValue(1000)
         self.status.setText(proposal.summary() + ". Keep it or revert.")
@@ -222,8 +261,9 @@ class SketchPanel(QWidget):
         self._update_buttons()
 
     # ----- workers ---------------------------------------------------------------------------------------
-    def _start(self, worker: Worker, on_done) -> None:
+    def _start(self, worker: Worker, on_done, cancellable: bool = True) -> None:
         self._worker = worker
+        self._cancellable = cancellable
         worker.progress.connect(self._on_progress)
         worker.done.connect(on_done)
         worker.failed.connect(self._on_failed)
@@ -241,6 +281,9 @@ class SketchPanel(QWidget):
             w.deleteLater()
         self.busy.emit(False)
         self._update_buttons()
+        if self._again:
+            self._again = False
+            self.find_matches()
 
     def shutdown(self) -> None:
         """Cancel and wait for a running worker (the window is closing)."""

@@ -1,5 +1,8 @@
 """The 2-D view of the motion plane: the design at the current phase, its traces, the sketch.
 
+Without a simulated design it draws an open character at its drawn pose (part outlines,
+pins, input axis, actuation curves).
+
 World coordinates are mm with y up; the view keeps a scale (px per mm) and the world point
 at its centre. The wheel zooms about the cursor, a left drag pans (middle drag pans in any
 mode). In "pick" mode a click picks the nearest point of a moving body; in "sketch" mode a
@@ -31,6 +34,8 @@ class MotionView(QWidget):
         self.setMouseTracking(False)
         self.setFocusPolicy(Qt.StrongFocus)
         self.scene = None
+        self.character = None  # jobs.gui.CharacterDrawing, drawn while there is no scene
+        self.layer_colours: dict | None = None  # component index -> colour (layering result)
         self.phase = 0.0
         self.target: np.ndarray | None = None
         self.actuation: str | None = None
@@ -59,6 +64,8 @@ class MotionView(QWidget):
         boxes = []
         if self.scene is not None:
             boxes.append(self.scene.bounds())
+        elif self.character is not None:
+            boxes.append(self.character.bounds())
         for pts in [self.target] + [o[1] for o in self.overlays]:
             if pts is not None and len(pts):
                 boxes.append(np.concatenate([np.min(pts, 0), np.max(pts, 0)]))
@@ -77,6 +84,17 @@ class MotionView(QWidget):
         self.scene = scene
         if fit:
             self.fit()
+        self.update()
+
+    def set_character(self, drawing, fit: bool = True) -> None:
+        self.character = drawing
+        if fit and self.scene is None:
+            self.fit()
+        self.update()
+
+    def set_layers(self, colours: dict | None) -> None:
+        """Colour components by layer ({component index: colour}); None: default colours."""
+        self.layer_colours = colours
         self.update()
 
     def set_phase(self, phase: float) -> None:
@@ -153,7 +171,13 @@ class MotionView(QWidget):
     def nearest_point(self, px) -> str | None:
         """The "comp.point" of a moving body nearest the screen point px, within the pick radius."""
         if self.scene is None:
-            return None
+            if self.character is None:
+                return None
+            names = list(self.character.points)
+            xy = self.to_screen(np.array([self.character.points[n] for n in names]))
+            d = np.linalg.norm(xy - np.asarray(px, float), axis=1)
+            k = int(np.argmin(d))
+            return names[k] if d[k] <= PICK_RADIUS_PX else None
         s = self.scene
         xy = self.to_screen(s.at(self.phase))
         moving = np.array([c not in s.fixed for c in s.point_comp])
@@ -210,7 +234,8 @@ class MotionView(QWidget):
                         tri = QPolygonF([QPointF(q[0], q[1] - 7), QPointF(q[0] - 6, q[1] + 5), QPointF(q[0] + 6, q[1] + 5)])
                         p.drawPolygon(tri)
                     continue
-                col = QColor(COMP_COLOURS[i % len(COMP_COLOURS)])
+                col = QColor(COMP_COLOURS[i % len(COMP_COLOURS)] if self.layer_colours is None
+                             else self.layer_colours.get(i, "#999999"))
                 p.setPen(QPen(col, 3))
                 p.setBrush(Qt.NoBrush)
                 p.drawPolyline(self._poly(pts, closed=len(pts) > 2))
@@ -228,6 +253,8 @@ class MotionView(QWidget):
                 p.setBrush(Qt.NoBrush)
                 p.setPen(QPen(QColor("#e6550d"), 2.5))
                 p.drawEllipse(QPointF(q[0], q[1]), 9, 9)
+        if s is None and self.character is not None:
+            self._paint_character(p)
         for label, pts, colour in self.overlays:
             p.setPen(QPen(QColor(colour), 2.2))
             p.setBrush(Qt.NoBrush)
@@ -241,10 +268,43 @@ class MotionView(QWidget):
         self._legend(p)
         p.end()
 
+    def _paint_character(self, p: QPainter) -> None:
+        c = self.character
+        for i, (name, outline, is_body) in enumerate(c.parts):
+            col = QColor("#bdbdbd") if is_body else QColor(COMP_COLOURS[i % len(COMP_COLOURS)]).lighter(150)
+            p.setBrush(col)
+            p.setPen(QPen(col.darker(160), 1.5))
+            p.drawPolygon(self._poly(outline))
+        p.setBrush(QColor("white"))
+        p.setPen(QPen(QColor("#333"), 1.5))
+        for q in self.to_screen(c.pins):
+            p.drawEllipse(QPointF(q[0], q[1]), 4, 4)
+        q = self.to_screen(c.input[None])[0]
+        p.setPen(QPen(QColor("black"), 2))
+        p.drawLine(QPointF(q[0] - 8, q[1]), QPointF(q[0] + 8, q[1]))
+        p.drawLine(QPointF(q[0], q[1] - 8), QPointF(q[0], q[1] + 8))
+        for name, key, marker, curve in c.actuations:
+            hot = key == self.actuation
+            p.setPen(QPen(QColor("#9467bd"), 2.5 if hot else 1.5, Qt.DashLine))
+            p.setBrush(Qt.NoBrush)
+            p.drawPolyline(self._poly(curve, closed=True))
+            m = self.to_screen(marker[None])[0]
+            p.setBrush(QColor("#9467bd"))
+            p.drawEllipse(QPointF(m[0], m[1]), 5, 5)
+            p.setPen(QColor("#4a2a7a"))
+            p.drawText(QPointF(m[0] + 8, m[1] - 6), name)
+        if self.actuation in c.points:
+            m = self.to_screen(c.points[self.actuation][None])[0]
+            p.setBrush(Qt.NoBrush)
+            p.setPen(QPen(QColor("#e6550d"), 2.5))
+            p.drawEllipse(QPointF(m[0], m[1]), 9, 9)
+
     def _legend(self, p: QPainter) -> None:
         rows = []
         if self.scene is not None:
             rows.append(("#d62728", f"{self.scene.name}: phase {self.phase:.3f} rev"))
+        elif self.character is not None:
+            rows.append(("#9467bd", f"character {self.character.name}: actuation curves (Design builds it)"))
         if self.target is not None:
             rows.append(("#ff7f0e", "sketched target"))
         rows += [(c, label) for label, _, c in self.overlays]

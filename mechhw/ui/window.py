@@ -3,7 +3,8 @@
 File menu: open an assembly / design TOML, recent files (kept in QSettings), save (the
 assembly TOML the CLI reads). Edit menu: undo / redo of every document edit. The side
 panels: Sketch (pick, sketch, gallery, optimize), Hardware (drive the crank, live), Gears
-(timing profile and its non-circular pair). Errors appear in the red banner above the view.
+(timing profile and its non-circular pair), Layers (collision-free layering). Errors appear
+in the red banner above the view.
 """
 
 from __future__ import annotations
@@ -20,13 +21,14 @@ from mechhw.ui.app import application
 from mechhw.ui.document import Document
 from mechhw.ui.gears import GearsPanel
 from mechhw.ui.hardware import HardwarePanel
+from mechhw.ui.layers import LayersPanel
 from mechhw.ui.sketch import SketchPanel
 from mechhw.ui.view import MotionView
 
 PLAY_INTERVAL_MS = 30
 SLIDER_STEPS = 1000
 MAX_RECENT = 8
-TABS = ("sketch", "hardware", "gears")
+TABS = ("sketch", "hardware", "gears", "layers")
 
 
 class MainWindow(QMainWindow):
@@ -67,10 +69,12 @@ class MainWindow(QMainWindow):
         self.sketch = SketchPanel(self.document, self.view)
         self.hardware = HardwarePanel(self.document, devices=devices)
         self.gears = GearsPanel(self.document)
+        self.layers = LayersPanel(self.document, self.view)
         self.tabs = QTabWidget()
         self.tabs.addTab(self.sketch, "Sketch")
         self.tabs.addTab(self.hardware, "Hardware")
         self.tabs.addTab(self.gears, "Gears")
+        self.tabs.addTab(self.layers, "Layers")
         self.tabs.setMinimumWidth(430)
         split = QWidget()
         row = QHBoxLayout(split)
@@ -93,6 +97,7 @@ class MainWindow(QMainWindow):
         self.slider.valueChanged.connect(self._on_slider)
         self.document.phaseChanged.connect(self._on_phase)
         self.document.sceneChanged.connect(self._on_scene)
+        self.document.characterChanged.connect(self._on_character)
         self.document.fileChanged.connect(self._title)
         self.document.undo.cleanChanged.connect(self._on_clean)
         self.hardware.driving.connect(self._on_driving)
@@ -137,7 +142,7 @@ class MainWindow(QMainWindow):
         self.recent_menu.setEnabled(bool(self.recent_files()))
 
     def _open_dialog(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self, "Open a design", "", "Assembly / design (*.toml)")
+        path, _ = QFileDialog.getOpenFileName(self, "Open a design", "", "Assembly, design or character (*.toml)")
         if path:
             self.open_file(path)
 
@@ -220,6 +225,9 @@ class MainWindow(QMainWindow):
         self.view.set_scene(self.document.scene)
         self.view.set_phase(self.document.phase)
 
+    def _on_character(self) -> None:
+        self.view.set_character(self.document.drawing)
+
     def _on_driving(self, on: bool) -> None:
         if on:
             self.set_playing(False)
@@ -253,4 +261,5 @@ class MainWindow(QMainWindow):
         self.timer.stop()
         self.sketch.shutdown()
         self.hardware.shutdown()
+        self.layers.shutdown()
         super().closeEvent(ev)

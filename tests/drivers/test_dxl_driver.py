@@ -331,7 +331,9 @@ def test_stale_reply_of_other_length_is_skipped(proxied):
 
 def test_late_reply_past_timeout_is_retried(proxied):
     d, proxy, srv = proxied
-    proxy.delay_replies(0.05)  # far past the ~3 ms timeout at 1 Mbps
+    d.telemetry()  # any late reply of an earlier retry is in by now: the delay hits this read's
+    d._call(d._clear_port)
+    proxy.delay_replies(0.15)  # far past the ~3 ms timeout at 1 Mbps (and its doublings)
     before = d.retry_count
     d.telemetry()
     assert d.retry_count >= before + 1

@@ -46,6 +46,17 @@ class RetryingPacketHandler:
         return call
 
 
+def group_txrx(group, port):
+    """A group read's txRxPacket, retried like RetryingPacketHandler's idempotent calls."""
+    for _ in range(math.ceil(4 * load_factor())):
+        result = group.txRxPacket()
+        if result not in (sdk.COMM_RX_TIMEOUT, sdk.COMM_RX_CORRUPT):
+            return result
+        time.sleep(0.1)
+        port.clearPort()
+    return result
+
+
 @pytest.fixture
 def bus():
     srv = start_sim("XM430-W350", ids=(1, 2), baud=1_000_000)
@@ -115,7 +126,7 @@ def test_sync_write_and_sync_read(bus):
     r = sdk.GroupSyncRead(port, ph, 112, 4)
     r.addParam(1)
     r.addParam(2)
-    assert r.txRxPacket() == OK
+    assert group_txrx(r, port) == OK
     assert (r.getData(1, 112, 4), r.getData(2, 112, 4)) == (111, 222)
 
 
@@ -124,7 +135,7 @@ def test_bulk_read_different_items(bus):
     b = sdk.GroupBulkRead(port, ph)
     assert b.addParam(1, 0, 2)
     assert b.addParam(2, 9, 1)
-    assert b.txRxPacket() == OK
+    assert group_txrx(b, port) == OK
     assert b.getData(1, 0, 2) == 1020
     assert b.getData(2, 9, 1) == 250
 

@@ -30,7 +30,9 @@ USTEPS = 200 * 16
 
 
 def config(**options) -> DeviceConfig:
-    opts = {"steps_per_rev": 200, "microsteps": 16, "index": True}
+    # the firmware watchdog and the queuing lead are real-time allowances: scaled with the load
+    f = load_factor()
+    opts = {"steps_per_rev": 200, "microsteps": 16, "index": True, "watchdog_ms": int(500 * f), "lead_s": 0.15 * f}
     opts.update(options)
     return DeviceConfig(name="sim-stepper", kind="stepper", port="sim", baud=250000, ratio=1.0, direction=1,
                         zero_offset=0.0, max_rpm=120.0, max_accel=4.0, telemetry_hz=50.0, options=opts)
@@ -152,7 +154,7 @@ def test_host_silence_trips_the_firmware_watchdog():
     with StepperDriver(config(keepalive_s=0), move_profile=move_profile) as d:
         d.enable()
         assert d.sim.stats()["enabled"] is True
-        time.sleep(0.8)
+        time.sleep(d.watchdog_ms / 1000 + 0.3 * load_factor())
         assert d.sim.stats()["enabled"] is False
         tel = d.telemetry()
         assert "watchdog" in tel.errors
@@ -164,7 +166,7 @@ def test_host_silence_trips_the_firmware_watchdog():
 
 def test_keepalive_holds_an_idle_enabled_motor(drv):
     drv.enable()
-    time.sleep(1.0)
+    time.sleep(2 * drv.watchdog_ms / 1000)  # twice the watchdog: only the keepalive pings hold it
     assert drv.sim.stats()["enabled"] is True and drv.telemetry().errors == ()
 
 

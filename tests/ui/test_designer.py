@@ -273,3 +273,51 @@ def test_screenshot_command(tmp_path, qtbot):
     assert not missing.exists()
     assert main(["gui", str(FOURBAR), "--screenshot", str(missing), "--size", "640x480"]) == 2
     assert not missing.exists()
+
+
+FROGGY = ROOT / "configs" / "characters" / "froggy.toml"
+
+
+def test_character_pick_and_sketch_replace_an_actuation_curve(win, qtbot):
+    assert win.open_file(FROGGY)
+    doc, v = win.document, win.view
+    assert doc.scene is None and doc.character is not None and v.character is not None
+    toe = doc.character.part("shin_b").points["toe"][:2]
+    v.fit()
+    win.sketch.pick_btn.click()
+    send_mouse(v, QEvent.MouseButtonPress, tuple(screen_of(v, np.asarray(toe)[None])[0] + [2.0, 2.0]))
+    assert doc.actuation == "shin_b.toe"
+    old = [a.curve.copy() for a in doc.character.actuations]
+    ring = np.asarray(toe) + 20.0 * np.stack([np.cos(np.linspace(0, 2 * np.pi, 40, endpoint=False)),
+                                              np.sin(np.linspace(0, 2 * np.pi, 40, endpoint=False))], -1)
+    win.sketch.sketch_btn.click()
+    drag(v, [tuple(p) for p in screen_of(v, ring)])
+    new = {f"{a.marker.component}.{a.marker.point}": a.curve for a in doc.character.actuations}
+    assert np.allclose(new["shin_b.toe"], ring, atol=1e-9)
+    assert np.allclose(doc.target, ring, atol=1e-9)
+    others = [a for a in doc.character.actuations if a.marker.point != "toe" or a.marker.component != "shin_b"]
+    assert all(np.array_equal(a.curve, old[doc.character.actuations.index(a)]) for a in others)
+    win.undo_action.trigger()  # one step: the curve and the sketch together
+    assert all(np.array_equal(a.curve, c) for a, c in zip(doc.character.actuations, old))
+    assert doc.target is None
+    qtbot.waitUntil(lambda: not win.sketch.running, timeout=30000)  # the gallery started by the sketch
+
+
+def test_layering_colours_the_view(win, qtbot):
+    pytest.importorskip("shapely")
+    pytest.importorskip("pysat")
+    assert win.open_file(FOURBAR)
+    panel = win.layers
+    panel.run_btn.click()
+    qtbot.waitUntil(lambda: panel.layers is not None or "Failed" in panel.status.text(), timeout=20000)
+    L = panel.layers
+    s = win.document.scene
+    ix = {n: i for i, n in enumerate(s.comp_names)}
+    layer = {n: L.layer[ix[n]] for n in ("crank", "coupler", "rocker")}
+    # links that share a pin overlap around it, so they need different layers; the
+    # three moving links form a path (crank-coupler-rocker): two layers are enough
+    assert layer["crank"] != layer["coupler"] and layer["coupler"] != layer["rocker"]
+    assert L.result.count == 2 and panel.list.count() == 2
+    assert win.view.layer_colours[ix["crank"]] != win.view.layer_colours[ix["coupler"]]
+    panel.show_box.setChecked(False)
+    assert win.view.layer_colours is None

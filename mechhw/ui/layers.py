@@ -1,0 +1,115 @@
+"""Layers panel: run the collision-free layering of the design (paper Sec. 6.2) and show it.
+
+The layering (``jobs.gui.layer_scene``: collision sets over the cycle, then the fewest
+layers and least pin length by SAT / MaxSAT) runs on a worker; the view then colours every
+component by its layer and the list names the components of each layer. The result is
+derived from the design, not an edit: a new design clears it.
+"""
+
+from __future__ import annotations
+
+from PySide6.QtGui import QColor
+from PySide6.QtWidgets import (QCheckBox, QDoubleSpinBox, QFormLayout, QLabel, QListWidget, QListWidgetItem, QPushButton,
+                               QVBoxLayout, QWidget)
+
+from mechhw.jobs import gui as jobs
+from mechhw.ui.worker import Worker
+
+LAYER_COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf"]
+
+
+class LayersPanel(QWidget):
+    """Run layering, list the layers, colour the view by layer."""
+
+    def __init__(self, document, view, parent=None):
+        super().__init__(parent)
+        self.doc, self.view = document, view
+        self.layers: jobs.Layers | None = None
+        self._worker: Worker | None = None
+        self.width = QDoubleSpinBox()
+        self.width.setRange(1.0, 50.0)
+        self.width.setValue(6.0)
+        self.width.setSuffix(" mm")
+        self.clearance = QDoubleSpinBox()
+        self.clearance.setRange(0.0, 10.0)
+        self.clearance.setValue(0.5)
+        self.clearance.setSuffix(" mm")
+        self.run_btn = QPushButton("Run layering")
+        self.show_box = QCheckBox("Colour the view by layer")
+        self.show_box.setChecked(True)
+        self.status = QLabel("")
+        self.status.setWordWrap(True)
+        self.list = QListWidget()
+        form = QFormLayout()
+        form.addRow("Link width", self.width)
+        form.addRow("Clearance", self.clearance)
+        lay = QVBoxLayout(self)
+        lay.addLayout(form)
+        lay.addWidget(self.run_btn)
+        lay.addWidget(self.show_box)
+        lay.addWidget(self.status)
+        lay.addWidget(self.list, 1)
+        self.run_btn.clicked.connect(self.run)
+        self.show_box.toggled.connect(self._apply)
+        self.doc.sceneChanged.connect(self._on_scene)
+        self._on_scene()
+
+    @property
+    def running(self) -> bool:
+        return self._worker is not None
+
+    def _on_scene(self) -> None:
+        self.layers = None
+        self.list.clear()
+        self.status.setText("" if self.doc.scene is not None else "Open or design an assembly first.")
+        self.run_btn.setEnabled(self.doc.scene is not None and not self.running)
+        self._apply()
+
+    def run(self) -> None:
+        if self.running or self.doc.scene is None:
+            return
+        self.status.setText("Layering...")
+        self.run_btn.setEnabled(False)
+        w = Worker(jobs.layer_scene, self.doc.scene, width=float(self.width.value()),
+                   clearance=float(self.clearance.value()))
+        self._worker = w
+        w.done.connect(self._on_done)
+        w.failed.connect(self._on_failed)
+        w.progress.connect(self._on_progress)
+        w.finished.connect(self._on_finished)
+        w.start()
+
+    def _on_progress(self, done: float, msg: str) -> None:
+        self.status.setText(msg)
+
+    def _on_done(self, layers) -> None:
+        if self.doc.scene is None:
+            return
+        self.layers = layers
+        s = self.doc.scene
+        self.status.setText(layers.summary())
+        self.list.clear()
+        for k in range(layers.result.count):
+            names = [s.comp_names[c] for c, v in sorted(layers.layer.items()) if v == k]
+            item = QListWidgetItem(f"layer {k}: {', '.join(names)}")
+            item.setForeground(QColor(LAYER_COLOURS[k % len(LAYER_COLOURS)]))
+            self.list.addItem(item)
+        self._apply()
+
+    def _on_failed(self, msg: str) -> None:
+        self.status.setText(f"<span style='color:#c0392b'>Failed: {msg}</span>")
+
+    def _on_finished(self) -> None:
+        w, self._worker = self._worker, None
+        if w is not None:
+            w.deleteLater()
+        self.run_btn.setEnabled(self.doc.scene is not None)
+
+    def _apply(self) -> None:
+        on = self.layers is not None and self.show_box.isChecked()
+        self.view.set_layers({c: LAYER_COLOURS[v % len(LAYER_COLOURS)] for c, v in self.layers.layer.items()}
+                             if on else None)
+
+    def shutdown(self) -> None:
+        if self._worker is not None:
+            self._worker.wait()
