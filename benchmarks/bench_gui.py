@@ -5,16 +5,19 @@ timeouts minus 10 ms. Measured while ``jobs.gui.optimize_match`` (the GUI's "Opt
 button: the best gallery match of the example target, IFT Gauss-Newton with a
 ``--budget`` s time limit) runs in the window's worker thread, and, as the baseline, while
 the same optimization runs on the GUI thread itself. The goal is max lateness < 50 ms
-with the worker. Also the idle lateness (nothing running) for reference. Writes the
+with the worker (every run of ``--repeat``). Also the idle lateness (nothing running) for
+reference, and a control: a separate process sleeping 10 ms meanwhile (the machine's own
+scheduling noise). Writes the
 section "## GUI responsiveness" of benchmarks/RESULTS.md.
 
-Run: QT_QPA_PLATFORM=offscreen python benchmarks/bench_gui.py [--budget S]
+Run: python benchmarks/bench_gui.py [--budget S] [--repeat N]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -29,11 +32,23 @@ from PySide6.QtCore import QEventLoop, Qt, QTimer  # noqa: E402
 
 from mechhw.files.target import load_target  # noqa: E402
 from mechhw.jobs import gui as jobs  # noqa: E402
-from mechhw.ui.app import application  # noqa: E402
+from mechhw.ui.app import application, freeze_heap  # noqa: E402
 from mechhw.ui.worker import Worker  # noqa: E402
 from results import machine, write_section  # noqa: E402
 
 SECTION = "## GUI responsiveness"
+CONTROL = """
+import sys, time
+end = time.perf_counter() + float(sys.argv[1])
+last = time.perf_counter()
+out = []
+while last < end:
+    time.sleep(0.01)
+    now = time.perf_counter()
+    out.append(max(now - last - 0.01, 0.0))
+    last = now
+print(" ".join(f"{x:.6f}" for x in out))
+"""
 PERIOD_MS = 10
 
 
@@ -76,30 +91,42 @@ def stats(late: np.ndarray) -> tuple[float, float, int]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=float, default=3.0, help="optimization time limit in s (default 3)")
+    ap.add_argument("--repeat", type=int, default=3, help="worker runs (default 3)")
     args = ap.parse_args()
     app = application()
     target = load_target(ROOT / "mechhw" / "examples" / "target_curve.csv").points
     match = jobs.gallery(target, k=3)[0]
     # the window's state when "Optimize" is pressed: a design was opened (the solver and its
-    # JIT are warm) and the gallery worker imported the synthesis modules
+    # JIT are warm), the gallery worker loaded the database and imported the synthesis
+    # modules, and the sketch panel froze the heap (``ui.app.freeze_heap``)
     jobs.load_scene(ROOT / "configs" / "examples" / "fourbar.toml")
     jobs.optimize_match(match, target, time_limit=0.2)
+    freeze_heap()  # as the sketch panel does after its first gallery
     probe = Probe()
 
     probe.start()  # idle
     wait(app, 1.0)
     idle = stats(probe.stop())
 
-    worker = Worker(jobs.optimize_match, match, target, time_limit=args.budget)
-    loop = QEventLoop()
-    worker.finished.connect(loop.quit)
-    probe.start()
-    t0 = time.perf_counter()
-    worker.start()
-    loop.exec()
-    t_worker = time.perf_counter() - t0
-    threaded = stats(probe.stop())
-    assert worker.error is None, worker.error
+    # control: an independent process sleeping 10 ms over the same span sees the machine's own
+    # scheduling delays (helpers share its 2 cores); a spike seen there is not the GUI's doing
+    span = args.repeat * (args.budget + 2.0) + 1.0
+    control = subprocess.Popen([sys.executable, "-c", CONTROL, str(span)], stdout=subprocess.PIPE, text=True)
+    threaded, t_worker = [], []
+    for _ in range(args.repeat):  # a shared machine: the worst of a few runs, each reported
+        worker = Worker(jobs.optimize_match, match, target, time_limit=args.budget)
+        loop = QEventLoop()
+        worker.finished.connect(loop.quit)
+        probe.start()
+        t0 = time.perf_counter()
+        worker.start()
+        loop.exec()
+        t_worker.append(time.perf_counter() - t0)
+        threaded.append(stats(probe.stop()))
+        assert worker.error is None, worker.error
+
+    c_late = np.array([float(x) for x in control.communicate()[0].split()])
+    c_stats = stats(c_late)
 
     def on_gui_thread():
         jobs.optimize_match(match, target, time_limit=args.budget)
@@ -113,10 +140,15 @@ def main() -> int:
     t_gui = time.perf_counter() - t0
     blocking = stats(probe.stop())
 
-    rows = [("idle (nothing running)", idle, 1.0),
-            (f"optimization in the worker thread ({t_worker:.1f} s)", threaded, t_worker),
-            (f"baseline: the same on the GUI thread ({t_gui:.1f} s)", blocking, t_gui)]
-    lines = [f"{machine()}; `python benchmarks/bench_gui.py --budget {args.budget:g}`, offscreen Qt.",
+    rows = [("idle (nothing running)", idle)]
+    rows += [(f"optimization in the worker thread, run {k + 1} ({t:.1f} s)", st)
+             for k, (st, t) in enumerate(zip(threaded, t_worker))]
+    rows.append((f"control: a separate process sleeping {PERIOD_MS} ms during the worker runs", c_stats))
+    rows.append((f"baseline: the same on the GUI thread ({t_gui:.1f} s)", blocking))
+    worst = max(st[0] for st in threaded)
+    lines = [f"{machine()}, load average {os.getloadavg()[0]:.1f}; `python benchmarks/bench_gui.py --budget "
+             f"{args.budget:g} --repeat {args.repeat}`, offscreen Qt, Python switch interval "
+             f"{sys.getswitchinterval() * 1e3:g} ms (set by `ui.app.application`).",
              "",
              f"Lateness of a {PERIOD_MS} ms precise QTimer on the GUI thread while `jobs.gui.optimize_match` "
              f"optimizes the best gallery match ({match.type}) of the example target (goal: max < 50 ms "
@@ -124,13 +156,13 @@ def main() -> int:
              "",
              "| while | timer ticks | max lateness | p99 lateness |",
              "|---|---|---|---|"]
-    for name, (mx, p99, n), _ in rows:
+    for name, (mx, p99, n) in rows:
         lines.append(f"| {name} | {n} | {mx:.1f} ms | {p99:.1f} ms |")
-    lines += ["", f"Worker against GUI thread: max lateness {blocking[0] / max(threaded[0], 1e-9):.0f}x lower."]
+    lines += ["", f"Worst worker run against the GUI thread: max lateness {blocking[0] / max(worst, 1e-9):.0f}x lower."]
     text = "\n".join(lines)
     print(text)
     write_section(SECTION, text)
-    return 0 if threaded[0] < 50.0 else 1
+    return 0 if worst < 50.0 else 1
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
 import resource
 import sys
 import time
@@ -120,6 +121,7 @@ def main() -> None:
         rows.append((seed, frac, o, b))
         print(seed, frac, o, b, flush=True)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    load = os.getloadavg()
     if args.quick:
         return
     lines = ["## Layering (Sec. 6.2)", "",
@@ -143,7 +145,8 @@ def main() -> None:
                      f"{'yes' if o['optimal'] and o['valid'] else 'NO'} | {o['s']:.2f} | {b['cost']} | "
                      f"{b['s']:.2f} | {o['s'] / b['s']:.2f} |")
     lines += ["", f"Peak resident memory of the benchmark process: {peak:.0f} MB (the RC2 runs are in "
-              "child processes)."]
+              f"child processes). Load average at the end (1, 5, 15 min): {load[0]:.1f}, {load[1]:.1f}, "
+              f"{load[2]:.1f} on {os.cpu_count()} CPUs: compare the ratios, not the seconds."]
     write_section("## Layering (Sec. 6.2)", "\n".join(lines))
 
 

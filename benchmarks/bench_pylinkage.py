@@ -86,6 +86,20 @@ def best_of(fn, repeat=7, number=1, warmup=1):
     return min(times)
 
 
+def interleaved(fa, fb, rounds=40, number=3):
+    """Best wall times (s) of fa() and fb(), measured in alternating rounds so that a change
+    of machine load hits both sides alike: the ratio of a busy shared machine."""
+    fa(), fb()
+    best = [float("inf"), float("inf")]
+    for _ in range(rounds):
+        for i, fn in enumerate((fa, fb)):
+            t0 = time.perf_counter()
+            for _ in range(number):
+                fn()
+            best[i] = min(best[i], (time.perf_counter() - t0) / number)
+    return best
+
+
 def ms(s: float) -> str:
     v = s * 1e3
     return f"{v:.3f} ms" if v < 1 else f"{v:.2f} ms" if v < 100 else f"{v:.0f} ms"
@@ -225,6 +239,7 @@ def bench_cycle(args) -> dict:
     R["dev_kernel"] = float(np.abs(traj_k[:, FOOT] - foot[:, :2]).max())
     R["pl_kernel"] = best_of(lambda: pl_kernel(x0.copy(), *args_k, STEPS_CYCLE, 1.0), rep, 50 if HAS_NUMBA else 1)
     R["pl_compile"] = max(R["pl_fast_first"] - R["pl_fast"], 0.0)
+    R["alt_mh"], R["alt_pl"] = interleaved(lambda: solve(model, phases), run_fast, 10 if args.quick else 60)
     R["pl_fastest"] = min(R["pl_fast"], R["pl_kernel"])
     return R
 
@@ -330,6 +345,12 @@ def bench_batch(args) -> dict:
     R["pl_loop"] = best_of(loop, rep_build, 1)
     R["dev_loop"] = float(np.abs(loop() - foot).max())
     R["pl_ens_total"] = R["pl_ens_setup"] + R["pl_ens_solve"]
+
+    def ens_all():
+        return ens_setup().simulate(STEPS_BATCH, store=False)
+
+    R["alt_type"], R["alt_ens"] = interleaved(lambda: simulate_type("jansen", P, STEPS_BATCH), ens_all,
+                                              3 if args.quick else 12, 1)
     return R
 
 
@@ -463,6 +484,9 @@ def section(info: dict, C: dict, B: dict, prof: dict) -> str:
               f"| mechhw `solve(m, phases, check_rank=False)` | {ms(C['mh_solve_norank'])} | "
               f"{ratio(C['mh_solve_norank'], C['pl_fast'])} vs step_fast; {ratio(C['mh_solve_norank'], C['pl_step'])} vs step |",
               "",
+              f"- **interleaved** (the two measured in alternating rounds, best of each, so that load changes "
+              f"hit both alike): `solve(m, phases)` {ms(C['alt_mh'])} against `step_fast` {ms(C['alt_pl'])}: "
+              f"**{ratio(C['alt_mh'], C['alt_pl'])}**.",
               (f"- numba compilation of pylinkage's kernel (first `step_fast`, fresh cache): "
                f"{C['pl_compile'] * 1e3:.0f} ms, excluded above; mechhw's first `simulate` (its plan kernel "
                f"compiled by numba into the same fresh cache) {C['mh_first'] * 1e3:.0f} ms, excluded above "
@@ -489,6 +513,8 @@ def section(info: dict, C: dict, B: dict, prof: dict) -> str:
               f"{B['mh_type_vs_closed_form']:.1e} mm ({B['mh_type_ok']}/{n} assembled). `simulate_type`'s once-per-type "
               f"set-up (template drawn, plan built, branch read; cached afterwards) took {ms(B['mh_type_setup'])}, "
               f"outside the timing.", "",
+              f"Interleaved (alternating rounds, best of each): `simulate_type` {ms(B['alt_type'])} against "
+              f"`Ensemble` set-up + `simulate` {ms(B['alt_ens'])}: **{ratio(B['alt_type'], B['alt_ens'])}**.", "",
               "The first row is the data path; the rows after it take the older route, one `Assembly` built and "
               "compiled per variant, kept as a baseline of the same run:", "",
               "| what | pylinkage | mechhw | mechhw/pylinkage |", "|---|---|---|---|",

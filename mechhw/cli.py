@@ -150,6 +150,9 @@ def _add_synthesize(sub) -> None:
     p.add_argument("--time-limit", type=float, default=8.0, help="optimization budget in s (default 8)")
     p.add_argument("--method", choices=("trf", "lbfgsb"), default="trf",
                    help="trf: Gauss-Newton on Eq. 2's residuals (default); lbfgsb: the paper's BFGS on Eq. 2")
+    p.add_argument("--timing", choices=("pair", "linkage"), default="pair",
+                   help="a curve with phases: pair = untimed linkage + a non-circular pair that times it (default); "
+                        "linkage = the linkage itself fitted to the timing")
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.set_defaults(func=_run_synthesize)
 
@@ -159,7 +162,7 @@ def _run_synthesize(args) -> int:
 
     res, info, files = synthesize_file(args.curve, args.out, types=args.types, top=args.top,
                                        gearbox=_parse_gearbox(args.gearbox), db_path=args.db,
-                                       time_limit=args.time_limit, method=args.method)
+                                       time_limit=args.time_limit, method=args.method, timing=args.timing)
     b = info["best"]
     t = info["timings_s"]
     print(f"best: {b['type']} rms {b['rms_mm']:.3g} mm, max {b['max_mm']:.3g} mm "
@@ -272,7 +275,7 @@ def _add_gears(sub) -> None:
     f.add_argument("--rpm", type=float, help="motor speed = the crank's average speed (default min(30, max_rpm))")
     f.add_argument("--distance", type=float, help="centre distance of the pair in mm (default 48)")
     f.add_argument("--module", type=float, help="tooth module in mm (default 1.5)")
-    f.add_argument("--knots", type=int, default=24, help="spline knots of the profile (default 24)")
+    f.add_argument("--knots", type=int, default=16, help="spline knots of the profile (default 16)")
     f.add_argument("--out", default="out", help="output directory (default ./out)")
     f.set_defaults(func=_run_gears_flatten)
 
@@ -300,7 +303,7 @@ def _add_gui(sub) -> None:
     p.add_argument("file", nargs="?", help="assembly / design TOML to open")
     p.add_argument("--screenshot", metavar="FILE.png", help="render the window with the file loaded to a PNG and exit")
     p.add_argument("--size", default="1440x900", help="window size WxH in px for --screenshot (default 1440x900)")
-    p.add_argument("--tab", choices=["sketch", "hardware", "gears", "layers"], help="side panel to show")
+    p.add_argument("--tab", choices=["sketch", "hardware", "gears", "layers", "metric"], help="side panel to show")
     p.set_defaults(func=_run_gui)
 
 

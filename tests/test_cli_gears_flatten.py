@@ -55,8 +55,9 @@ def test_peak_is_lower_and_the_resimulated_design_agrees(flattened):
     assert np.abs(tau - claim).max() < 1e-3 * MGR
     assert np.abs(tau).max() < 0.8 * MGR
     # the same average speed: the crank makes exactly one turn per motor turn
+    ends = simulate(asm, phases=np.linspace(0.0, 1.0, 9)).state("crank")[:, 5]
+    assert ends[-1] - ends[0] == pytest.approx(2 * np.pi, abs=1e-9)
     crank = traj.state("crank")[:, 5]
-    assert crank[-1] - crank[0] + 2 * np.pi / 360 == pytest.approx(2 * np.pi, abs=1e-6)
     # and follows F: the crank's phase is 2 pi F(u) at every motor phase u
     assert np.allclose(crank - crank[0], 2 * np.pi * res.result.profile(traj.phases), atol=1e-8)
 

@@ -12,13 +12,14 @@ freedom, so the whole character moves with the one input. The marker's target is
 the attachment point by the dyad's closed-form inverse kinematics (branch of the drawn pose),
 which gives the curve the motion database is queried with (Fig. 5 right).
 
-:func:`design` then, per actuation: queries the database, keeps the mechanisms whose gears
+:func:`design_curve`, per actuation: queries the database, keeps the mechanisms whose gears
 lie inside the gear box (position and size; default: :func:`default_gearbox`), ranks them by
 fit plus compactness, optimizes the placed mechanism on the attachment curve, re-optimizes it
 with the marker on the character part, snaps its gears to integer teeth on the module
-(re-optimizing with the teeth fixed) and, for a timed curve, derives the non-circular pair
-that gives the timing. ``character_gears.connect`` joins every driving gear to the one input
-driver; ``character_gears.assemble`` builds the one Assembly. Lengths mm, angles rad, phases rev.
+(re-optimizing with the teeth fixed) and, for a timed curve, fits the untimed mechanism and
+keeps the phase at which it passes each target point, for the non-circular pair that gives the
+timing (``drivetrain.timing_profile``). ``drivetrain`` joins every driving gear to the one input
+driver and builds the one Assembly. Lengths mm, angles rad, phases rev.
 """
 
 from __future__ import annotations
@@ -30,8 +31,7 @@ from typing import Callable
 import numpy as np
 
 from mechhw.design import mechanisms as mech
-from mechhw.design.assembly import Assembly, Component, Fixed, Marker, Pin, PointRef
-from mechhw.design.fit import curve_distance
+from mechhw.design.assembly import Assembly, Component, Marker, Pin, PointRef
 from mechhw.design.placement import Similarity, place_assembly
 from mechhw.design.synthesis import Infeasible, optimize
 from mechhw.errors import AssemblyError, InputError, MechhwError
@@ -42,8 +42,6 @@ GEARBOX_HEIGHT = 2.0  # ... this many tall ...
 GEARBOX_GAP = 0.25  # ... its top this many spans below the curve's lowest point
 COMPACT_WEIGHT = 0.02  # ranking: rms (mm) + this x mechanism extent (mm): 50 mm larger ~ 1 mm worse
 MIN_TEETH = 17
-TIMING_HARMONICS = 2  # a timed curve's phase profile: its mean plus this many harmonics ...
-TIMING_SAMPLES = 24  # ... sampled here for the non-circular pair
 SCALE_RANGE = (0.2, 5.0)  # placement scale of a database mechanism (it is drawn 20-80 mm across)
 
 
@@ -242,6 +240,18 @@ def _branch(H, K, X) -> float:
     return 1.0 if d1[0] * d2[1] - d1[1] * d2[0] >= 0 else -1.0
 
 
+def attach_curve(ch: Character, k: int, chain: Chain | None = None) -> np.ndarray:
+    """The curve (m, 2) mm actuation k's attachment point must follow for its marker to follow its
+    target (InputError naming the file, the actuation's curve and the point out of reach)."""
+    act = ch.actuations[k]
+    chain = chain or chains(ch)[k]
+    part = ch.part(chain.b)
+    try:
+        return dyad_ik(chain.H, chain.K, part.points[act.marker.point], part.points[act.attach.point], act.curve)
+    except InputError as e:
+        raise InputError(ch.source, f"actuations[{k}].curve", f"actuation {act.name!r}: {e.field} {e.message}") from None
+
+
 def dyad_ik(H, K, X0, Q0, target, what: str = "curve") -> np.ndarray:
     """Attachment positions (m, 2) mm that put the marker (drawn at X0 on B) at ``target`` (m, 2),
     for the dyad H (fixed) -> K (A-B pin) with B carrying X0 and Q0; DesignError if out of reach."""
@@ -259,9 +269,8 @@ def dyad_ik(H, K, X0, Q0, target, what: str = "curve") -> np.ndarray:
     e = (x - H) / d[:, None]
     along = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
     h = np.sqrt(np.maximum(l1 ** 2 - along ** 2, 0.0))
+    # K keeps the side of the line H -> X it has in the drawn pose: cross(K - H, X - H) has sign s
     Kt = H + along[:, None] * e - s * h[:, None] * np.stack([-e[:, 1], e[:, 0]], 1)
-    if _branch(H, K, X0) != _branch(H, Kt[0], x[0]):  # the other side of the line H-X
-        Kt = H + along[:, None] * e + s * h[:, None] * np.stack([-e[:, 1], e[:, 0]], 1)
     ang = np.arctan2(*(x - Kt).T[::-1]) - np.arctan2(*(X0 - K)[::-1])
     c, sn = np.cos(ang), np.sin(ang)
     q = Q0 - K
@@ -383,7 +392,7 @@ class CurveDesign:
     gearbox: GearBox
     profile: object = None  # PhaseProfile of the timing pair (timed curves)
     phase0: float = 0.0  # mechanism phase (rev) at input phase 0, timed curves
-    timed_rms: float | None = None
+    fit_phases: np.ndarray | None = None  # (m,) mechanism phase of each target point (timed curves)
 
 
 def _theta(p, sim):
@@ -438,9 +447,7 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     from mechhw.design import database
 
     t0 = clock()
-    part = ch.part(chain.b)
-    Q = dyad_ik(chain.H, chain.K, part.points[act.marker.point], part.points[act.attach.point], act.curve,
-                what=f"{ch.source}: actuation {act.name!r}")
+    Q = attach_curve(ch, ch.actuations.index(act), chain)
     box = act.gearbox or ch.gearbox or default_gearbox(Q)
     types = list(act.types) if act.types else None
     arc = arc_phases(act.curve, act.phases) if act.timed else None
@@ -519,10 +526,10 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     cd = CurveDesign(act, chain, type_name, p, sim, teeth, {}, layer, r3.rms, r3.max_error, r2.rms,
                      clock() - t0, len(ok), ext, box)
     cd.gears = mechanism_gears(cd, ch.module)
-    if act.timed:
+    if act.timed:  # the mechanism phase of each target point, for the timing pair (drivetrain)
         from mechhw.design.fit import closest_correspondence
 
-        timing_profile(cd, closest_correspondence(r3.curve, act.curve))
+        cd.fit_phases = closest_correspondence(r3.curve, act.curve)
     return cd
 
 
@@ -593,50 +600,3 @@ def mechanism_gears(cd: CurveDesign, module: float) -> dict:
         r1, r2, r3 = (module * z / 2 for z in cd.teeth)
         out[f"{n}_idler"] = (idler_position(c1, r1, c2, r2, r3, side=1), cd.teeth[2])
     return out
-
-
-def timing_profile(cd: CurveDesign, phases) -> None:
-    """The phase profile input -> mechanism phase that meets the curve's timing (sets cd.profile, cd.phase0).
-
-    ``phases`` (m,) rev: the mechanism phase of each target point from the untimed fit."""
-    from mechhw.design.gears.noncircular import PhaseProfile
-    from mechhw.errors import ProfileError
-
-    act = cd.actuation
-    t = np.mod(np.asarray(act.phases, float), 1.0)
-    order = np.argsort(t, kind="stable")
-    t, u = t[order], np.unwrap(2 * np.pi * np.asarray(phases, float)[order]) / (2 * np.pi)
-    if u[-1] < u[0]:
-        raise DesignError(f"actuation {act.name!r}: the fitted mechanism passes the curve's points against "
-                          "their timing order; cannot time it with a gear pair")
-    g = u - t  # periodic part (the fit's phases wrap once per cycle): a few harmonics, least squares
-    k = np.arange(1, TIMING_HARMONICS + 1)
-    basis = lambda x: np.concatenate([np.ones((len(x), 1)), np.cos(2 * np.pi * np.outer(x, k)),
-                                      np.sin(2 * np.pi * np.outer(x, k))], 1)
-    coef = np.linalg.lstsq(basis(t), g, rcond=None)[0]
-    ts = (np.arange(TIMING_SAMPLES) + 0.5) / TIMING_SAMPLES
-    g0 = float((basis(np.zeros(1)) @ coef)[0])
-    gs = basis(ts) @ coef - g0
-    try:
-        cd.profile = PhaseProfile(ts, ts + gs)
-    except ProfileError as e:
-        raise DesignError(f"actuation {act.name!r}: its timing needs a phase profile that {e.message}") from None
-    cd.phase0 = float(g0)
-
-
-def place_layers(designs: list, module: float) -> None:
-    """Give each mechanism the lowest layer (0, 1, ...) where its gears overlap no other mechanism's."""
-    for i, cd in enumerate(designs):
-        mine = list(cd.gears.values())
-        layer = 0
-        while any(_overlap(mine, list(o.gears.values()), module) for o in designs[:i] if o.layer == layer):
-            layer += 1
-        cd.layer = layer
-
-
-def _overlap(a, b, module) -> bool:
-    for ca, za in a:
-        for cb, zb in b:
-            if np.hypot(*(ca - cb)) < module * (za + zb) / 2 + 2 * module + 1.0:
-                return True
-    return False

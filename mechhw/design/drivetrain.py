@@ -30,12 +30,13 @@ from mechhw.design.character import (
     design_curve,
     mechanism_builder,
     part_component,
-    place_layers,
 )
 from mechhw.errors import GearError
 
 EXTRA_PLANE = 11  # a chain that finds no room in the train plane goes to -(1 + 11 + k) h
-NC_DISTANCE_TEETH = 48  # a timing pair's centre distance: that many modules / 2 (two ~24-tooth gears)
+NC_DISTANCE_TEETH = 48
+TIMING_HARMONICS = 2  # a timed curve's phase profile: its mean plus this many harmonics ...
+TIMING_SAMPLES = 24  # ... sampled here for the non-circular pair  # a timing pair's centre distance: that many modules / 2 (two ~24-tooth gears)
 
 
 @dataclasses.dataclass
@@ -47,6 +48,53 @@ class Design:
     gears: list  # dicts: name, teeth, module, center, axis, meshes_with, shaft, omega, role, radius
     assembly: Assembly
     seconds: dict  # stage -> s
+
+
+def timing_profile(cd: CurveDesign, phases) -> None:
+    """The phase profile input -> mechanism phase that meets the curve's timing (sets cd.profile, cd.phase0).
+
+    ``phases`` (m,) rev: the mechanism phase of each target point from the untimed fit."""
+    from mechhw.design.gears.noncircular import PhaseProfile
+    from mechhw.errors import ProfileError
+
+    act = cd.actuation
+    t = np.mod(np.asarray(act.phases, float), 1.0)
+    order = np.argsort(t, kind="stable")
+    t, u = t[order], np.unwrap(2 * np.pi * np.asarray(phases, float)[order]) / (2 * np.pi)
+    if u[-1] < u[0]:
+        raise DesignError(f"actuation {act.name!r}: the fitted mechanism passes the curve's points against "
+                          "their timing order; cannot time it with a gear pair")
+    g = u - t  # periodic part (the fit's phases wrap once per cycle): a few harmonics, least squares
+    k = np.arange(1, TIMING_HARMONICS + 1)
+    basis = lambda x: np.concatenate([np.ones((len(x), 1)), np.cos(2 * np.pi * np.outer(x, k)),
+                                      np.sin(2 * np.pi * np.outer(x, k))], 1)
+    coef = np.linalg.lstsq(basis(t), g, rcond=None)[0]
+    ts = (np.arange(TIMING_SAMPLES) + 0.5) / TIMING_SAMPLES
+    g0 = float((basis(np.zeros(1)) @ coef)[0])
+    gs = basis(ts) @ coef - g0
+    try:
+        cd.profile = PhaseProfile(ts, ts + gs)
+    except ProfileError as e:
+        raise DesignError(f"actuation {act.name!r}: its timing needs a phase profile that {e.message}") from None
+    cd.phase0 = float(g0)
+
+
+def place_layers(designs: list, module: float) -> None:
+    """Give each mechanism the lowest layer (0, 1, ...) where its gears overlap no other mechanism's."""
+    for i, cd in enumerate(designs):
+        mine = list(cd.gears.values())
+        layer = 0
+        while any(_overlap(mine, list(o.gears.values()), module) for o in designs[:i] if o.layer == layer):
+            layer += 1
+        cd.layer = layer
+
+
+def _overlap(a, b, module) -> bool:
+    for ca, za in a:
+        for cb, zb in b:
+            if np.hypot(*(ca - cb)) < module * (za + zb) / 2 + 2 * module + 1.0:
+                return True
+    return False
 
 
 def _disc(name, centre, radius, z, mass_scale=1.0) -> Component:
@@ -84,62 +132,80 @@ def connect(ch: Character, designs: list) -> tuple[list, dict]:
     """Gear train from the input to every driving gear: (gear dicts, timing pairs by actuation).
 
     Every driving shaft's train-plane gear is placed first, so each chain's idlers keep clear of
-    the shafts connected after it."""
+    the shafts connected after it. A shaft gear that would overlap one placed before it, or a
+    chain that finds no room, goes to a plane of its own, joined by a shaft to the nearest hub."""
     from mechhw.design.gears.train import GearTrain
-    from mechhw.errors import GearTrainError
 
     h, m = ch.face_width, ch.module
     zt = -h
     gt = GearTrain(module=m, face_width=h, min_teeth=17, clearance=1.0)
     gt.add_gear("input", (*ch.input, zt), 1, teeth=ch.input_teeth)
-    timing, nc_planes, nodes = {}, [], {}
+    r_hub = m * ch.input_teeth / 2
+    timing, nc_planes, nodes, own = {}, [], {}, set()
     for cd in [cd for cd in designs if cd.profile is None] + [cd for cd in designs if cd.profile is not None]:
         a = cd.actuation.name
         c1, z1 = cd.gears[f"{a}_gear1"]
         if cd.profile is None:  # gear 1 and, on its shaft, the train-plane gear
             gt.add_gear(f"{a}_gear1", (*c1, cd.layer * h), 1, teeth=z1)
-            gt.add_gear(f"{a}_shaft", (*c1, zt), 1, teeth=ch.input_teeth)
-            gt.connect(f"{a}_gear1", f"{a}_shaft")
-            nodes[a] = f"{a}_shaft"
+            xy, name, omega = c1, f"{a}_shaft", 1
         else:  # timing: the driver of the non-circular pair on an auxiliary shaft turning at -1
             pair, n, mnc, r1max, r2max = _nc_pair(cd, m)
-            aux = _aux_position(c1, pair.distance, gt, ch.input)
-            gt.add_gear(f"{a}_timing_shaft", (*aux, zt), -1, teeth=ch.input_teeth)
+            xy = _aux_position(c1, pair.distance, gt, ch.input, cd.gearbox, r1max + m)
             k = 0
-            while any(_nc_clash(aux, c1, r1max, r2max, o, mnc) for o in nc_planes if o[0] == k):
+            while any(_nc_clash(xy, c1, r1max, r2max, o, mnc) for o in nc_planes if o[0] == k):
                 k += 1
-            nc_planes.append((k, aux, c1, r1max, r2max))
-            timing[a] = dict(pair=pair, teeth=n, module=mnc, driver_xy=aux, z=-2 * h - k * h,
-                             driver_shaft=f"{a}_timing_shaft")
-            nodes[a] = f"{a}_timing_shaft"
+            nc_planes.append((k, xy, c1, r1max, r2max))
+            name, omega = f"{a}_timing_shaft", -1
+            timing[a] = dict(pair=pair, teeth=n, module=mnc, driver_xy=xy, z=-2 * h - k * h, driver_shaft=name)
+        nodes[a] = (name, xy, omega)
+        clash = any(abs(g.center[2] - zt) < 1e-9 and np.hypot(*(g.center[:2] - xy)) < g.radius + r_hub + 2 * m + 1.0
+                    for g in gt.gears.values() if g.radius is not None)
+        if clash:
+            own.add(a)
+            continue
+        gt.add_gear(name, (*xy, zt), omega, teeth=ch.input_teeth)
+        if omega == 1:
+            gt.connect(f"{a}_gear1", name)
     hubs, extra = ["input"], 0
-    for cd in sorted(designs, key=lambda cd: float(np.hypot(*(gt.gears[nodes[cd.actuation.name]].center[:2]
-                                                              - ch.input)))):
+    for cd in sorted(designs, key=lambda cd: float(np.hypot(*(nodes[cd.actuation.name][1] - ch.input)))):
         a = cd.actuation.name
-        g = nodes[a]
-        last = None
-        near = sorted(hubs, key=lambda n: float(np.hypot(*(gt.gears[n].center[:2] - gt.gears[g].center[:2]))))
-        for hub in near:
-            try:
-                gt.connect(g, hub)
+        g, xy, omega = nodes[a]
+        near = sorted(hubs, key=lambda n: float(np.hypot(*(gt.gears[n].center[:2] - xy))))
+        last = "its shaft gear would overlap another in the train plane"
+        if a not in own:
+            for hub in near:
+                try:
+                    gt.connect(g, hub)
+                    break
+                except GearError as e:
+                    last = e
+            else:
+                own.add(a)
+        if a in own:  # a plane of its own, joined by shafts to this mechanism and to a hub (nearest that works)
+            up = f"{g}_up" if g in gt.gears else g
+            for hub in near:
+                extra += 1
+                z = zt - (EXTRA_PLANE + extra) * h
+                hub_up = f"{hub}_up{extra}"
+                try:
+                    gt.add_gear(up, (*xy, z), omega, teeth=ch.input_teeth)
+                    gt.add_gear(hub_up, (*gt.gears[hub].center[:2], z), 1, teeth=ch.input_teeth)
+                    gt.connect(up, hub_up)
+                except GearError as e:
+                    last = e
+                    for n in (up, hub_up):
+                        gt.gears.pop(n, None)
+                    continue
+                gt.connect(hub, hub_up)
+                if up != g:
+                    gt.connect(g, up)
+                elif omega == 1:
+                    gt.connect(f"{a}_gear1", up)
                 break
-            except (GearTrainError, GearError) as e:
-                last = e
-        else:  # crowded: a plane of its own, joined by shafts to this gear and to the nearest hub
-            hub = near[0]
-            z = zt - (EXTRA_PLANE + extra) * h
-            extra += 1
-            om = gt.gears[g].omega
-            gt.add_gear(f"{g}_up", (*gt.gears[g].center[:2], z), om, teeth=ch.input_teeth)
-            gt.add_gear(f"{hub}_up{extra}", (*gt.gears[hub].center[:2], z), 1, teeth=ch.input_teeth)
-            try:
-                gt.connect(g, f"{g}_up")
-                gt.connect(hub, f"{hub}_up{extra}")
-                gt.connect(f"{g}_up", f"{hub}_up{extra}")
-            except (GearTrainError, GearError) as e:
-                raise DesignError(f"actuation {a!r}: its driving gear cannot be connected to the input: in the "
-                                  f"train plane: {last}; in a plane of its own: {e}") from None
-        if cd.profile is None:
+            else:
+                raise DesignError(f"actuation {a!r}: its driving gear cannot be connected to the input: {last}")
+            g = up
+        if omega == 1:
             hubs.append(g)
     gears = gt.result()
     ren = {gd["name"]: _safe(gd["name"]) for gd in gears}
@@ -148,19 +214,21 @@ def connect(ch: Character, designs: list) -> tuple[list, dict]:
         gd["meshes_with"] = [ren[x] for x in gd["meshes_with"]]
         gd["shaft"] = ren.get(gd["shaft"], gd["shaft"])
         gd["role"] = ("input" if gd["name"] == "input" else "driving" if gd["name"].endswith("_gear1") else
-                      "shaft" if gd["name"].endswith(("_shaft", "_up")) or "_up" in gd["name"] and gd["role"] == "given"
-                      else gd["role"])
+                      "idler" if gd["role"] == "idler" else "shaft")
+    for t in timing.values():
+        t["driver_shaft"] = ren[t["driver_shaft"]]
     return gears, timing
 
 
-def _aux_position(c1, dist, gt, inp) -> np.ndarray:
-    """The timing driver's axis: ``dist`` from gear 1's axis, in the direction (of 16) farthest from
-    every gear already in the train, preferring the input's side."""
+def _aux_position(c1, dist, gt, inp, box, radius) -> np.ndarray:
+    """The timing driver's axis: ``dist`` from gear 1's axis, in the direction (of 16) that keeps its
+    gear (``radius``) inside the gear box and farthest from every gear already in the train."""
     others = [g.center[:2] for g in gt.gears.values()]
     best, score = None, -np.inf
     for ang in np.arange(16) * np.pi / 8:
         p = c1 + dist * np.array([np.cos(ang), np.sin(ang)])
-        s = min((float(np.hypot(*(p - o))) for o in others), default=1e9) - 1e-3 * float(np.hypot(*(p - inp)))
+        s = (min((float(np.hypot(*(p - o))) for o in others), default=1e9) - 1e-3 * float(np.hypot(*(p - inp)))
+             - 1e3 * max(0.0, box.excess(p[None], np.array([radius]))))
         if s > score:
             best, score = p, s
     return best
@@ -238,6 +306,7 @@ def assemble(ch: Character, designs: list, train: list, timing: dict) -> tuple[A
                 mine.append({"name": n, "teeth": int(t["teeth"]), "module": float(t["module"]),
                              "center": [float(xy[0]), float(xy[1]), float(t["z"])], "axis": [0.0, 0.0, 1.0],
                              "meshes_with": [other], "shaft": shaft, "omega": "profile", "role": "timing",
+                             "radius": float(t["pair"].radii(np.linspace(0, 1, 73))[0 if n == n1 else 1].max()),
                              "noncircular": True, "distance": t["pair"].distance})
         else:
             src = next(g["name"] for g in gears if g["role"] == "shaft" and g["shaft"] == g1)
@@ -301,6 +370,8 @@ def design(ch: Character, db, progress=None, clock=time.perf_counter) -> Design:
     for k, (chain, act) in enumerate(zip(ch_chains, ch.actuations)):
         designs.append(design_curve(ch, chain, act, db, clock=clock))
         cd = designs[-1]
+        if act.timed:
+            timing_profile(cd, cd.fit_phases)
         say(k + 1, total, f"{act.name}: {cd.type}, rms {cd.rms:.2f} mm")
     seconds["mechanisms"] = sum(cd.seconds for cd in designs)
     t = clock()

@@ -349,7 +349,8 @@ class Collisions:
     every sampled phase at which outlines i and j (padded, see :func:`collision_sets`)
     overlap; ``pins`` [(a, b, crosses (k,) int)] for pins between two layered components;
     ``pin_hits`` (G, 3) rows (phase index, pin index, crossed component);
-    ``shafts`` [(name, component index, world xy (2,))] pins to the ground;
+    ``shafts`` [(name, component index, world xy (2,))] pins to the ground and fixed
+    shafts (``Fixed`` with a free phase: the axis through the component's origin);
     ``phases`` (T,) revolutions; ``pad`` (n,) mm the between-samples pad of each outline.
     """
 
@@ -451,6 +452,10 @@ def collision_sets(traj, outlines: list[np.ndarray], clearance: float = 0.5, pin
             c, p = (ca, pa) if ca in ix else (cb, pb)
             wxy = world_points(traj.states[:1][None], [cidx[c]], local[f"{c}.{p}"][None, None])[0, 0, 0, :2]
             shafts.append((f"{ca}.{pa}-{cb}.{pb}", ix[c], wxy))
+    for k in np.flatnonzero(model.fx_free_phase):  # a fixed shaft the component turns on
+        ci = int(model.fx_comp[k])
+        if model.comp_names[ci] in ix:
+            shafts.append((f"shaft {model.comp_names[ci]}", ix[model.comp_names[ci]], traj.states[0, ci, :2].copy()))
     crosses = [np.zeros(0, int) for _ in layered]
     pin_hits = np.zeros((0, 3), int)
     if layered:

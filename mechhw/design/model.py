@@ -258,4 +258,4 @@ def is_planar(model: Model, p: Params) -> bool:
     if np.any(np.abs(np.sin(p.state0[..., 3:5])) > 1e-9):
         return False
     z = p.state0[:, model.point_comp, 2] + p.points[..., 2]  # (B, P) world heights (no tilt)
-    return all(kind.planar_ok(model, p, z) for kind in KINDS.values())
+    return all(kind.planar_ok(model, p, z) for kind in KINDS.values() if kind.count(model))

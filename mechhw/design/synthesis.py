@@ -554,3 +554,24 @@ def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bo
         progress(1.0, "cancelled" if cancelled() else "done")
     cands.sort(key=lambda c: c.rms)
     return SynthesisResult(target, cands, tq, to)
+
+
+def timed_assembly(res: SynthesisResult, phases, k: int = 0, module: float | None = None):
+    """Candidate k of an untimed synthesis plus the non-circular pair that gives the target's
+    timing (``gears.timing``): returns (Assembly, TimingPair). phases (m,) rev: when each
+    target point should be reached. The placed assembly runs ``phase_shift`` ahead of the
+    optimized mechanism, so its correspondences are ``result.phases - phase_shift``."""
+    from mechhw.design.gears import timing as tm
+    from mechhw.design.gears.noncircular import DEFAULT_MODULE
+    from mechhw.design.solver import simulate
+
+    c = res.candidates[k]
+    if c.result is None:
+        raise Infeasible(f"{c.type}: not optimized ({c.error or 'no result'}), so it has no correspondence to time")
+    asm = res.assembly(k)
+    corr = c.result.phases - c.result.phase_shift
+    if not tm.is_monotone(corr, phases):  # the fit's closest points double back: pass them in order
+        corr = tm.monotone_correspondence(simulate(asm, steps=720).marker(mech.get(c.type).marker)[:, :res.target.shape[1]],
+                                          res.target, phases)
+    tp = tm.fit_pair(tm.timing_profile(corr, phases), module or DEFAULT_MODULE)
+    return tm.timed_assembly(asm, simulate(asm, steps=36), tp), tp

@@ -84,9 +84,10 @@ def character_from_dict(data: dict, file: str = "<character>", base: Path | None
     ch = Character(name, parts, pins, r.string(data, "body", "body"), acts, position, box, module, int(teeth),
                    r.number(gears, "face_width", "gears.face_width", 5.0, minimum=1.0), profile,
                    r.number(syn, "time_limit", "synthesis.time_limit", 4.0, minimum=0.5), file)
-    from mechhw.design.character import chains
+    from mechhw.design.character import attach_curve, chains
 
-    chains(ch)  # the structural checks name their field too
+    for k, chain in enumerate(chains(ch)):  # the structural checks and the reach name their field too
+        attach_curve(ch, k, chain)
     return ch
 
 

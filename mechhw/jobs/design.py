@@ -71,9 +71,10 @@ def design_json(des, tr, trace_timed, total_seconds: float) -> dict:
     }
 
 
-def design_file(path, out, db_path=None, progress: bool = True):
+def design_file(path, out, db_path=None, progress: bool = True, time_limit: float | None = None):
     """Read the character ``path``, design it, write DIR/design.toml, design.json, design.png, cycle.gif.
 
+    ``time_limit`` (s per curve) overrides the file's ``[synthesis] time_limit``.
     Returns (Design, design.json dict, written paths)."""
     from mechhw.design.drivetrain import design
     from mechhw.design.solver import simulate
@@ -84,6 +85,8 @@ def design_file(path, out, db_path=None, progress: bool = True):
 
     t0 = time.perf_counter()
     ch = load_character(path)
+    if time_limit is not None:
+        ch.time_limit = float(time_limit)
     db = dbfile.load_database(db_path) if db_path else dbfile.default_database()
     total = len(ch.actuations) + 2
     if progress:

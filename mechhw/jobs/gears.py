@@ -138,7 +138,7 @@ def _load_of(assembly, drv, friction: float):
 
 
 def flatten(design, device, rpm: float | None = None, distance: float | None = None, module: float | None = None,
-            knots: int = 24, out="out") -> FlattenJobResult:
+            knots: int = 16, out="out") -> FlattenJobResult:
     """Design the non-circular pair between the motor of ``device`` and the input crank of
     ``design`` (assembly TOML) that minimises the peak motor torque at ``rpm`` (crank average,
     = motor speed); write DIR/flatten.json, DIR/design.toml, DIR/pitch.csv, DIR/gears.svg,

@@ -19,7 +19,8 @@ import numpy as np
 from mechhw.design.assembly import Assembly
 from mechhw.errors import InputError
 
-__all__ = ["CharacterDrawing", "HardwareSession", "Layers", "layer_scene", "Proposal", "Scene", "character_drawing", "design_character",
+__all__ = ["CharacterDrawing", "HardwareSession", "Layers", "empty_pairs", "layer_scene", "pair_distances",
+           "save_metric_files", "train_pairs", "training_curves", "Proposal", "Scene", "character_drawing", "design_character",
            "device_files", "file_kind", "gallery", "load_design", "load_scene", "optimize_match", "profile_pair", "run",
            "save_design", "save_profile", "scene_from_assembly", "with_curve", "write_png"]
 
@@ -290,6 +291,53 @@ def layer_scene(scene: Scene, width: float = 6.0, clearance: float = 0.5, progre
     return Layers({c: int(v) for c, v in zip(comp, res.layers)}, res, np.array(comp, int)[col.pairs()].reshape(-1, 2))
 
 
+# ----- metric training (paper Sec. 5.2) ------------------------------------------------------------------
+def empty_pairs():
+    """A PairSet with no curves and no labels (the start of the training loop)."""
+    from mechhw.design.metric import PairSet
+
+    return PairSet([], np.zeros((0, 2)), np.zeros((0, 2), int), np.zeros(0, bool), {"source": "mechhw gui"})
+
+
+def training_curves(seed: int, k: int = 9):
+    """k random synthetic curves for the loop: (list of (m, 2) mm, anchors (k, 2) mm)."""
+    from mechhw.design.metric import random_curves
+
+    curves, anchors, _ = random_curves(np.random.default_rng(seed), k)
+    return curves, anchors
+
+
+def pair_distances(metric, a: list, anchors_a, b: list, anchors_b) -> np.ndarray:
+    """Metric distances (k,) between curves a[i] and b[i] (each (m, 2) mm, anchors (k, 2))."""
+    from mechhw.design.metric import PairSet, pair_terms
+
+    k = len(a)
+    ps = PairSet(list(a) + list(b), np.vstack([anchors_a, anchors_b]).reshape(-1, 2),
+                 np.column_stack([np.arange(k), k + np.arange(k)]), np.zeros(k, bool))
+    return np.sqrt(pair_terms(ps, metric.n_samples) @ metric.weights)
+
+
+def train_pairs(pairs, previous=None):
+    """Solve (7)-(8) for the labelled pairs (``retrain`` of ``previous`` when given: version + 1);
+    TrainingError when the labels admit no metric."""
+    from mechhw.design import metric
+
+    return metric.retrain(previous, pairs) if previous is not None else metric.train(pairs)
+
+
+def save_metric_files(metric, pairs, path) -> list[Path]:
+    """Write the metric JSON ``path`` (what ``mechhw db build --metric`` reads) and the labelled
+    pairs next to it (``<stem>.pairs.json``, what ``mechhw metric train`` reads), all or nothing."""
+    import json
+
+    from mechhw.files.atomic import write_all
+    from mechhw.files.metric import metric_to_json, pairs_text
+
+    p = Path(path)
+    return write_all({p: (json.dumps(metric_to_json(metric), indent=1) + "\n").encode(),
+                      p.with_name(p.stem + ".pairs.json"): pairs_text(pairs).encode()})
+
+
 # ----- timing profile -> non-circular pair ----------------------------------------------------------
 def profile_pair(alpha1, alpha2, distance: float = 60.0, n: int = 360):
     """The non-circular pair of a timing profile's samples (rev): (pair, u (n,), pitch curve of
@@ -388,7 +436,7 @@ def run(file=None, screenshot=None, size: tuple[int, int] = (1440, 900), tab: st
         argv: list[str] | None = None) -> int:
     """Open the designer on ``file`` (an assembly or character TOML); with ``screenshot`` render the
     window at ``size`` (px, at least 1280 x 800) to that PNG and exit instead of showing it.
-    ``tab``: the side panel to show (sketch, hardware, gears, layers)."""
+    ``tab``: the side panel to show (sketch, hardware, gears, layers, metric)."""
     import os
 
     if screenshot is not None:

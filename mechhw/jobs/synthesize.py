@@ -65,9 +65,14 @@ def result_json(res: SynthesisResult, target, db, total_seconds: float) -> dict:
 
 
 def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=None, refine: int | None = None,
-                    time_limit: float = 8.0, method: str = "trf"):
+                    time_limit: float = 8.0, method: str = "trf", timing: str = "pair"):
     """Read the curve file ``path``, query + optimize, write assembly.toml, result.json and
-    match.png into ``out`` (all or nothing). Returns (SynthesisResult, result dict, files)."""
+    match.png into ``out`` (all or nothing). Returns (SynthesisResult, result dict, files).
+
+    A timed curve (a ``phase`` column) with ``timing="pair"``: the mechanism is fitted untimed
+    and a non-circular pair between a new input gear and its crank gives the timing (both in
+    assembly.toml, the pair in result.json's ``timing_pair``); ``timing="linkage"``: the
+    linkage itself is fitted to the timing (Eq. 2 with timing, up to a common shift)."""
     from mechhw.design.solver import simulate
     from mechhw.files.assembly import dump_assembly
     from mechhw.render.synthesis import match_png
@@ -86,21 +91,48 @@ def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=N
             db.select([mech.ALIASES.get(t, t) for t in types])
         except KeyError as e:
             raise InputError("<command line>", "--types", str(e.args[0])) from None
-    res = synthesize(tgt.points, db, types=types, k=top, gearbox=gearbox, timing=tgt.timing, phases=tgt.phases,
-                     refine=refine, time_limit=time_limit, method=method)
+    if timing not in ("pair", "linkage"):
+        raise InputError("<command line>", "--timing", f"must be pair or linkage, got {timing!r}")
+    by_pair = tgt.timing and timing == "pair"
+    res = synthesize(tgt.points, db, types=types, k=top, gearbox=gearbox, timing=tgt.timing and not by_pair,
+                     phases=None if by_pair else tgt.phases, refine=refine, time_limit=time_limit, method=method)
     if not res.candidates:
         raise InputError(path, "", "no database mechanism fits" + (f" the gear box {gearbox[0]:g} x {gearbox[1]:g} mm"
                                                                    if gearbox else ""))
     asm = res.assembly(0)
     asm.name = f"synthesized_{res.best.type}"
+    written, pair_info = asm, None
+    if by_pair:
+        from mechhw.design.synthesis import timed_assembly
+        from mechhw.errors import GearError
+
+        try:
+            written, tp = timed_assembly(res, tgt.phases)
+        except GearError as e:  # no printable pair gives this timing: fit the linkage to it instead
+            pair_info = {"error": str(e), "fallback": "linkage fitted to the timing"}
+            res = synthesize(tgt.points, db, types=types, k=top, gearbox=gearbox, timing=True, phases=tgt.phases,
+                             refine=refine, time_limit=time_limit, method=method)
+            asm = written = res.assembly(0)
+            asm.name = f"synthesized_{res.best.type}"
+        else:
+            written.name = f"synthesized_{res.best.type}_timed"
+            phases = np.asarray(tgt.phases, float) % 1.0
+            err = np.linalg.norm(simulate(written, phases).marker("P")[:, :2] - tgt.points, axis=1)
+            pair_info = {"teeth": tp.teeth, "module_mm": tp.module, "distance_mm": tp.pair.distance,
+                         "direction": tp.direction, "phi0_rev": tp.phi0, "t0_rev": tp.t0,
+                         "profile": {"input": [float(x) for x in tp.profile.samples[0]],
+                                     "output": [float(x) for x in tp.profile.samples[1]]},
+                         "timed_rms_mm": float(np.sqrt(np.mean(err ** 2))), "timed_max_mm": float(err.max())}
     total = time.perf_counter() - t0
     info = result_json(res, tgt, db, total)
+    if pair_info is not None:
+        info["timing_pair"] = pair_info
     try:
         tr = simulate(asm, np.zeros(1))
     except AssemblyError:  # the picture then shows the curves only
         tr = None
     out = Path(out)
-    files = {out / "assembly.toml": dump_assembly(asm).encode(),
+    files = {out / "assembly.toml": dump_assembly(written).encode(),
              out / "result.json": (json.dumps(info, indent=1) + "\n").encode(),
              out / "match.png": match_png(res, tgt.points, asm, tr)}
     write_all(files)

@@ -2,8 +2,8 @@
 
 Edits: the sketched target curve (m, 2) mm, the picked actuation point ("comp.point"), the
 design itself (keeping an optimized mechanism or a designed character), a character's
-actuation curves, the timing profile samples (rev). The current phase (rev) is view
-state, not an edit. Opening a file starts a fresh history.
+actuation curves, the timing profile samples (rev), the metric loop's labelled pairs.
+The current phase (rev) is view state, not an edit. Opening a file starts a fresh history.
 """
 
 from __future__ import annotations
@@ -53,9 +53,10 @@ class Document(QObject):
     phaseChanged = Signal(float)
     fileChanged = Signal()
     characterChanged = Signal()
+    pairsChanged = Signal()
 
     _SIGNALS = {"scene": "sceneChanged", "target": "targetChanged", "actuation": "actuationChanged",
-                "profile": "profileChanged", "character": "characterChanged"}
+                "profile": "profileChanged", "character": "characterChanged", "pairs": "pairsChanged"}
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -67,6 +68,7 @@ class Document(QObject):
         self.actuation: str | None = None
         self.profile = (DEFAULT_PROFILE[0].copy(), DEFAULT_PROFILE[1].copy())
         self.phase = 0.0
+        self.pairs = jobs.empty_pairs()  # the metric training loop's labelled pairs
 
     # ----- fields ---------------------------------------------------------------------------------------
     def _assign(self, field: str, value) -> None:
@@ -150,6 +152,10 @@ class Document(QObject):
         self.undo.push(_Set(self, "character", new, "actuation curve"))
         self.set_target(pts)
         self.undo.endMacro()
+
+    def set_pairs(self, pairs, text: str) -> None:
+        """The labelled curve pairs of the metric training loop (a label added or dismissed)."""
+        self.undo.push(_Set(self, "pairs", pairs, text))
 
     def set_profile(self, alpha1, alpha2, merge_id: int = -1) -> None:
         value = (np.array(alpha1, float), np.array(alpha2, float))

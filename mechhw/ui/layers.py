@@ -26,10 +26,10 @@ class LayersPanel(QWidget):
         self.doc, self.view = document, view
         self.layers: jobs.Layers | None = None
         self._worker: Worker | None = None
-        self.width = QDoubleSpinBox()
-        self.width.setRange(1.0, 50.0)
-        self.width.setValue(6.0)
-        self.width.setSuffix(" mm")
+        self.link_width = QDoubleSpinBox()
+        self.link_width.setRange(1.0, 50.0)
+        self.link_width.setValue(6.0)
+        self.link_width.setSuffix(" mm")
         self.clearance = QDoubleSpinBox()
         self.clearance.setRange(0.0, 10.0)
         self.clearance.setValue(0.5)
@@ -41,7 +41,7 @@ class LayersPanel(QWidget):
         self.status.setWordWrap(True)
         self.list = QListWidget()
         form = QFormLayout()
-        form.addRow("Link width", self.width)
+        form.addRow("Link width", self.link_width)
         form.addRow("Clearance", self.clearance)
         lay = QVBoxLayout(self)
         lay.addLayout(form)
@@ -70,7 +70,7 @@ class LayersPanel(QWidget):
             return
         self.status.setText("Layering...")
         self.run_btn.setEnabled(False)
-        w = Worker(jobs.layer_scene, self.doc.scene, width=float(self.width.value()),
+        w = Worker(jobs.layer_scene, self.doc.scene, width=float(self.link_width.value()),
                    clearance=float(self.clearance.value()))
         self._worker = w
         w.done.connect(self._on_done)

@@ -17,6 +17,7 @@ from PySide6.QtWidgets import (QDoubleSpinBox, QFormLayout, QHBoxLayout, QLabel,
                                QProgressBar, QPushButton, QVBoxLayout, QWidget)
 
 from mechhw.jobs import gui as jobs
+from mechhw.ui.app import freeze_heap
 from mechhw.ui.view import path_of
 from mechhw.ui.worker import Worker
 
@@ -62,6 +63,7 @@ class SketchPanel(QWidget):
         self._cancellable = True
         self._for = None  # the target the running gallery / optimization works on
         self._again = False  # the target changed while a worker ran: search again after it
+        self._frozen = False  # freeze_heap done
 
         self.pick_btn = QPushButton("Pick actuation point")
         self.sketch_btn = QPushButton("Sketch curve")
@@ -191,6 +193,9 @@ class SketchPanel(QWidget):
         self._start(Worker(jobs.gallery, self.doc.target, with_callbacks=False, k=6), self._on_gallery)
 
     def _on_gallery(self, matches) -> None:
+        if not self._frozen:  # the database and the synthesis modules are loaded now
+            freeze_heap()
+            self._frozen = True
         if self.doc.target is not self._for:  # the sketch changed meanwhile: stale
             return
         self.matches = list(matches)

@@ -3,8 +3,8 @@
 File menu: open an assembly / design TOML, recent files (kept in QSettings), save (the
 assembly TOML the CLI reads). Edit menu: undo / redo of every document edit. The side
 panels: Sketch (pick, sketch, gallery, optimize), Hardware (drive the crank, live), Gears
-(timing profile and its non-circular pair), Layers (collision-free layering). Errors appear
-in the red banner above the view.
+(timing profile and its non-circular pair), Layers (collision-free layering), Metric (the
+curve metric's training loop). Errors appear in the red banner above the view.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from pathlib import Path
 
 from PySide6.QtCore import QBuffer, QByteArray, QIODevice, QSettings, Qt, QTimer
 from PySide6.QtGui import QAction, QKeySequence, QShortcut
-from PySide6.QtWidgets import (QDoubleSpinBox, QFileDialog, QHBoxLayout, QLabel, QMainWindow, QPushButton, QSlider,
-                               QTabWidget, QVBoxLayout, QWidget)
+from PySide6.QtWidgets import (QDoubleSpinBox, QFileDialog, QHBoxLayout, QLabel, QMainWindow, QPushButton,
+                               QScrollArea, QSlider, QTabWidget, QVBoxLayout, QWidget)
 
 from mechhw.errors import MechhwError
 from mechhw.ui.app import application
@@ -22,13 +22,14 @@ from mechhw.ui.document import Document
 from mechhw.ui.gears import GearsPanel
 from mechhw.ui.hardware import HardwarePanel
 from mechhw.ui.layers import LayersPanel
+from mechhw.ui.metric import MetricPanel
 from mechhw.ui.sketch import SketchPanel
 from mechhw.ui.view import MotionView
 
 PLAY_INTERVAL_MS = 30
 SLIDER_STEPS = 1000
 MAX_RECENT = 8
-TABS = ("sketch", "hardware", "gears", "layers")
+TABS = ("sketch", "hardware", "gears", "layers", "metric")
 
 
 class MainWindow(QMainWindow):
@@ -70,12 +71,15 @@ class MainWindow(QMainWindow):
         self.hardware = HardwarePanel(self.document, devices=devices)
         self.gears = GearsPanel(self.document)
         self.layers = LayersPanel(self.document, self.view)
+        self.metric_panel = MetricPanel(self.document)
         self.tabs = QTabWidget()
-        self.tabs.addTab(self.sketch, "Sketch")
-        self.tabs.addTab(self.hardware, "Hardware")
-        self.tabs.addTab(self.gears, "Gears")
-        self.tabs.addTab(self.layers, "Layers")
-        self.tabs.setMinimumWidth(430)
+        for panel, title in ((self.sketch, "Sketch"), (self.hardware, "Hardware"), (self.gears, "Gears"),
+                             (self.layers, "Layers"), (self.metric_panel, "Metric")):
+            scroll = QScrollArea()  # a panel taller than the window scrolls; the window keeps its size
+            scroll.setWidget(panel)
+            scroll.setWidgetResizable(True)
+            self.tabs.addTab(scroll, title)
+        self.tabs.setMinimumWidth(470)
         split = QWidget()
         row = QHBoxLayout(split)
         row.setContentsMargins(0, 0, 0, 0)

@@ -113,6 +113,14 @@ def test_planted_instance_needs_its_clique_and_keeps_pins_short():
     r = L.solve(inst)
     assert (r.count, r.pin_length, r.optimal) == (m, len(pins), True)
     assert L.check(inst, r.layers) == []
+    # iterated SAT on a tiny conflict budget: a valid assignment, never below the optimum,
+    # and "optimal" only when it reached it
+    for budget in (1, 10, None):
+        q = L.solve(inst, method="lsu", budget=budget)
+        assert q.count == m and L.check(inst, q.layers) == []
+        assert q.pin_length >= len(pins) and L.pin_length(inst, q.layers) == q.pin_length
+        assert not q.optimal or q.pin_length == len(pins)
+    assert q.optimal and q.pin_length == len(pins)  # no budget: proven
 
 
 def test_layer_z_closed_form():

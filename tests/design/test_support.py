@@ -93,3 +93,28 @@ def test_footprint_covers_every_touched_voxel_and_little_more():
     dy = np.maximum(np.maximum(box[1] - cy, cy - box[3]), 0)
     assert np.all(np.hypot(dx[:, None], dy[None, :])[fp] <= h / np.sqrt(2) + 1e-9)
     np.testing.assert_array_equal(grid.zr[0], [1, 3])  # z 0..2 with one margin slice below
+
+
+def test_fixed_shafts_and_ground_pins_become_shafts():
+    pytest.importorskip("pysat")
+    from mechhw.design import layering as L
+    from mechhw.design import outlines as O
+    from mechhw.design import solver
+    from mechhw.files import load_assembly
+
+    asm = load_assembly("configs/examples/geared_fivebar.toml")
+    traj = solver.simulate(asm, steps=72)
+    outl = O.component_outlines(traj.model, width=4.0)
+    col = L.collision_sets(traj, outl, meshing=[("gear1", "gear2")])
+    drawn = {c.name: c.position[:2] for c in asm.components}
+    got = {name: xy for name, _, xy in col.shafts}
+    assert sorted(got) == ["shaft gear1", "shaft gear2"]  # the file's two free-phase Fixed gears
+    for g in ("gear1", "gear2"):
+        np.testing.assert_allclose(got[f"shaft {g}"], drawn[g], atol=1e-9)
+    r = L.solve(col.instance())
+    th = np.full(len(col.names), 3.0)
+    z, _ = L.layer_z(r.layers, th)
+    grid, plan = S.design_supports(col, traj, outl, z, th)
+    assert sorted(list(plan.supported) + plan.unsupported) == ["shaft gear1", "shaft gear2"]
+    for name, walls in plan.supported.items():
+        assert set(walls) <= set(plan.walls) and set(walls) <= set(plan.reach[name])

@@ -78,7 +78,7 @@ def test_timed_constant_speed_run(drv, tmp_path):
     rate = (s["w_steps"] - 1) * TICK / (s["w_last_cycle"] - s["w_first_cycle"])
     assert rate == pytest.approx(USTEPS * 1.0, rel=0.01)  # 1 rev/s, measured on the STEP pin
     rows = list(csv.DictReader(log.open()))
-    assert len(rows) == len(samples) >= 80  # ~50 Hz telemetry for 2 s
+    assert len(rows) == len(samples) >= 80 / load_factor()  # ~50 Hz telemetry for 2 s (less when loaded)
     meas = np.array([float(r["phase_meas"]) for r in rows])
     cmd = np.array([float(r["phase_cmd"]) for r in rows])
     assert np.all(np.diff(meas) >= 0) and meas[-1] == pytest.approx(2.0)
@@ -99,8 +99,8 @@ def test_retransmission_through_a_lossy_link_keeps_the_exact_count():
         # a bad link gets more patience: retries, watchdog and lead are device-file options; on a
         # loaded machine the harness and this process get less CPU, so real-time allowances scale
         f = load_factor()
-        d = StepperDriver(config(index=False, retries=12, watchdog_ms=int(2000 * f), lead_s=0.4 * f,
-                                 reply_timeout_ms=60 * f), transport=lossy, move_profile=move_profile)
+        d = StepperDriver(config(index=False, retries=12, watchdog_ms=int(2000 * f), lead_s=0.4 * f),
+                          transport=lossy, move_profile=move_profile)
         try:
             d.enable()
             d.home()  # index = false: here is zero

@@ -12,6 +12,7 @@ import pytest
 
 from mechhw.drivers.sim.stepper_sim import StepperSim, build, toolchain_missing
 from mechhw.firmware import protocol as P
+from tests.fakes.load import load_factor
 
 TICK = P.TICK_HZ
 
@@ -47,15 +48,15 @@ class RawClient:
             out += self.dec.feed(self.ser.read(max(1, self.ser.in_waiting)))
         return out
 
-    def wait_reply(self, seq: int, timeout: float = 0.3):
-        end = time.monotonic() + timeout
+    def wait_reply(self, seq: int, timeout: float | None = None):
+        end = time.monotonic() + (0.3 * load_factor() if timeout is None else timeout)
         while time.monotonic() < end:
             for s, pl in self.dec.feed(self.ser.read(max(1, self.ser.in_waiting))):
                 if s == seq and pl[0] != P.RSP_NAK:
                     return pl
         raise AssertionError(f"no reply to seq {seq}")
 
-    def request(self, payload: bytes, timeout: float = 0.3):
+    def request(self, payload: bytes, timeout: float | None = None):
         """Send a new request; returns (code, session, data)."""
         self.seq = (self.seq + 1) & 0xFF
         self.ser.write(P.encode_frame(self.seq, payload))

@@ -321,3 +321,48 @@ def test_layering_colours_the_view(win, qtbot):
     assert win.view.layer_colours[ix["crank"]] != win.view.layer_colours[ix["coupler"]]
     panel.show_box.setChecked(False)
     assert win.view.layer_colours is None
+
+
+def test_metric_training_loop(win, qtbot, tmp_path):
+    from mechhw.cli import main
+    from mechhw.design.metric import CLASSES
+    from mechhw.files.metric import load_metric, load_pairs
+
+    m = win.metric_panel
+    win.show_tab("metric")
+    doc = win.document
+
+    def click(tile):
+        send_mouse(tile, QEvent.MouseButtonPress, (20.0, 20.0))
+
+    click(m.tiles[0])
+    click(m.tiles[0])  # a second click deselects
+    assert m.selected() == []
+    for labels in ((0, 1, True), (2, 3, False), (4, 5, False)):
+        click(m.tiles[labels[0]])
+        click(m.tiles[labels[1]])
+        (m.similar_btn if labels[2] else m.different_btn).click()
+    assert len(doc.pairs) == 3 and doc.pairs.similar.tolist() == [True, False, False]
+    assert m.trained is not None and m.trained.version == 2  # trained at the 2nd label, re-solved at the 3rd
+    # constraint (8): every "different" pair at least gamma apart under the trained weights
+    d = jobs_distances(m.trained, doc.pairs)
+    assert np.all(d[~doc.pairs.similar] >= m.trained.gamma * (1 - 1e-6))
+    m.show_pairs()
+    assert all(r.isVisibleTo(m) for r in m.rows)
+    for r in m.rows:
+        cls = r.label.text().split("</b>")[0].rsplit(">", 1)[1]
+        assert cls in CLASSES
+    m.rows[1].yes.click()  # flag as similar: one more pair, the metric re-solved
+    assert len(doc.pairs) == 4 and doc.pairs.similar[-1] and m.trained.version == 3
+    win.undo_action.trigger()
+    assert len(doc.pairs) == 3
+    files = m.save(tmp_path / "metric.json")
+    assert np.array_equal(load_metric(files[0]).weights, m.trained.weights)
+    assert len(load_pairs(files[1])) == 3
+    assert main(["metric", "train", str(files[1]), "--out", str(tmp_path / "again.json")]) == 0
+
+
+def jobs_distances(metric, pairs):
+    from mechhw.design.metric import pair_terms
+
+    return np.sqrt(pair_terms(pairs, metric.n_samples) @ metric.weights)

@@ -238,8 +238,8 @@ def flatten(load: CrankLoad, rps: float, distance: float, module: float, knots: 
     """Minimise the peak motor torque over a cycle at motor speed ``rps`` (rev/s) with a printable
     pair at centre distance ``distance`` and module ``module`` (mm). ``start``: knot values to begin at.
 
-    The torque and the printability rules are enforced at ``per_piece`` points per spline
-    piece (the final check of the pair, ``NoncircularPair.check_teeth``, is on a dense grid
+    The torque is bounded at ``per_piece`` points per spline piece, the printability rules at
+    ``per_piece + 1`` from its start to its end (the final check of the pair, ``NoncircularPair.check_teeth``, is on a dense grid
     with the margin MARGIN left for what falls between them); the best feasible iterate SLSQP visits is kept (one restart from it when
     SLSQP stops early), never one worse than the start.
     """
@@ -247,9 +247,10 @@ def flatten(load: CrankLoad, rps: float, distance: float, module: float, knots: 
         raise ValueError("rps must be > 0")
     lo, hi, rho = printable_limits(distance, module)
     K = knots * per_piece
-    Kc = K
     basis = SplineBasis(knots, (np.arange(K) + 0.5) / K)
-    cbasis = SplineBasis(knots, (np.arange(Kc) + 0.25) / Kc)
+    # the rules at both ends of every piece too (the third derivative jumps at the knots)
+    frac = np.linspace(1e-9, 1 - 1e-9, per_piece + 1)
+    cbasis = SplineBasis(knots, ((np.arange(knots)[:, None] + frac[None]) / knots).ravel())
     B0, B1, B2, _ = basis.B
     C1, C2, C3 = cbasis.B[1:]
     n = knots - 1

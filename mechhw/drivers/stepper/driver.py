@@ -382,13 +382,18 @@ class StepperDriver(CrankDriver):
         """Seconds between now and the first step: long enough to queue the early segments.
 
         The segments that fit the queue are sent one exchange at a time; segment i must
-        be on the controller before it starts, ``starts[i]`` after the first step.
+        be on the controller before it starts, ``starts[i]`` after the first step. An
+        exchange is budgeted at twice the mean round trip plus, on a link that has needed
+        resends, twice its share of resend waits (the resend fraction so far times the
+        second try's timeout).
         """
         n = min(len(segs), P.QUEUE_SIZE - 2)
         if n == 0:
             return self.lead_s
         starts = np.concatenate(([0], [s.end for s in segs[:n - 1]])) / self.sync.freq
-        per = 2.0 * max(self.link.mean_rtt, 0.002)
+        link = self.link
+        resend = link.retransmits / max(link.sent, 1)
+        per = 2.0 * max(link.mean_rtt, 0.002) + 2.0 * resend * link.wait_s(1)
         need = float(np.max((np.arange(n) + 1) * per - starts))
         return self.lead_s + max(0.0, need) + 2 * self.link.wait_s(0)
 
