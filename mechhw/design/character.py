@@ -12,14 +12,11 @@ freedom, so the whole character moves with the one input. The marker's target is
 the attachment point by the dyad's closed-form inverse kinematics (branch of the drawn pose),
 which gives the curve the motion database is queried with (Fig. 5 right).
 
-:func:`design_curve`, per actuation: queries the database, keeps the mechanisms whose gears
-lie inside the gear box (position and size; default: :func:`default_gearbox`), ranks them by
-fit plus compactness, optimizes the placed mechanism on the attachment curve, re-optimizes it
-with the marker on the character part, snaps its gears to integer teeth on the module
-(re-optimizing with the teeth fixed) and, for a timed curve, fits the untimed mechanism and
-keeps the phase at which it passes each target point, for the non-circular pair that gives the
-timing (``drivetrain.timing_profile``). ``drivetrain`` joins every driving gear to the one input
-driver and builds the one Assembly. Lengths mm, angles rad, phases rev.
+:func:`design_curve` queries the database, keeps mechanisms whose gears lie in the gear box
+(position and size; default :func:`default_gearbox`), ranks them by fit plus compactness, fits
+the placed mechanism to the attachment curve, re-fits it with the marker on the character part,
+snaps its gears to integer teeth and re-fits; a timed curve is fitted untimed and keeps the phase
+at which each target point is passed (for ``drivetrain.timing_profile``). Lengths mm, rad, rev.
 """
 
 from __future__ import annotations
@@ -254,7 +251,8 @@ def attach_curve(ch: Character, k: int, chain: Chain | None = None) -> np.ndarra
 
 def dyad_ik(H, K, X0, Q0, target, what: str = "curve") -> np.ndarray:
     """Attachment positions (m, 2) mm that put the marker (drawn at X0 on B) at ``target`` (m, 2),
-    for the dyad H (fixed) -> K (A-B pin) with B carrying X0 and Q0; DesignError if out of reach."""
+    for the dyad H (fixed) -> K (A-B pin) with B carrying X0 and Q0; InputError (``what``, the point) if
+    a target point is out of reach."""
     H, K, X0, Q0 = (np.asarray(v, float) for v in (H, K, X0, Q0))
     x = np.asarray(target, float)
     l1, l2 = np.hypot(*(K - H)), np.hypot(*(X0 - K))

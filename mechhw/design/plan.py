@@ -3,7 +3,9 @@
 Where the topology allows it, each component's pose follows in closed form from poses
 already known: the input driver and gears fix phases, a known phase plus a pin to a known
 point fixes a body, two pins to known points fix a body, an RRR dyad is a circle-circle
-intersection and an RRP dyad a circle-line intersection. The assembly branch of every
+intersection, an RRP dyad a circle-line intersection, and a body pinned to a known point
+whose line passes through a known point (a link sliding through a swivel) follows from one
+arcsine. The assembly branch of every
 dyad (the sign of the square root) is read off the drawn pose and kept for the whole
 cycle, so the mechanism cannot jump branch; a negative discriminant is a lock-up.
 
@@ -30,7 +32,7 @@ except ImportError:  # pragma: no cover - numba is a core dependency; the same c
         return args[0] if args and callable(args[0]) else (lambda f: f)
 
 # opcodes of the compiled program; one row of ``Plan.ops`` per geometric step
-_FIXED, _ANGLE, _FIXPOS, _PIN_ALPHA, _TWO, _DYAD, _RRP = range(7)
+_FIXED, _ANGLE, _FIXPOS, _PIN_ALPHA, _TWO, _DYAD, _RRP, _RPR = range(8)
 _NARGS = 10
 
 
@@ -163,6 +165,16 @@ def build_plan(model: Model) -> Plan:
             if li:
                 steps.append(Step("rrp", (i,), (li[0][0], li[0][1], int(pa), k)))
                 pose[i] = alpha[i] = progress = True
+        # RPR: unknown i pinned to a known body, its line through a point of a known body
+        # (a link sliding through a swivel)
+        for k, (pa, pb) in enumerate(zip(m.pol_a, m.pol_b)):
+            i = int(kc[pb])
+            if pose[i] or alpha[i] or not pose[kc[pa]]:
+                continue
+            li = pins_to_known(i)
+            if li:
+                steps.append(Step("rpr", (i,), (li[0][0], li[0][1], int(pa), k)))
+                pose[i] = alpha[i] = progress = True
     plan = Plan(steps, pose.copy(), bool(pose.all()))
     _compile(m, plan, angle)
     return plan
@@ -201,6 +213,9 @@ def _compile(m: Model, plan: Plan, angle: np.ndarray) -> None:
         elif k == "rrp":
             rows.append((_RRP, st.comps[0]) + tuple(a) + (n,))
             placed[st.comps[0]] = True
+        elif k == "rpr":
+            rows.append((_RPR, st.comps[0]) + tuple(a) + (n,))
+            placed[st.comps[0]] = True
     ops = np.full((len(rows), _NARGS), -1, np.int64)
     for r, row in enumerate(rows):
         ops[r, : len(row)] = row
@@ -238,7 +253,7 @@ def _compile(m: Model, plan: Plan, angle: np.ndarray) -> None:
             made(a[0], a[1])
         elif k == "dyad":
             made(a[0], a[1]), made(a[2], a[3]), made(a[4], a[5])
-        elif k == "rrp":
+        elif k in ("rrp", "rpr"):
             made(a[0], a[1])
             made_pols.add(a[3])
     fx_dims = [(0, 1) if free else (0, 1, 2) for free in m.fx_free_phase]
@@ -281,6 +296,13 @@ class PlanRunner:
                 b = np.sum(D * (L - PA), -1)
                 u = np.sum(D * (PX - L), -1)
                 signs[:, n] = np.where(u + b >= 0, 1.0, -1.0)
+            elif st.kind == "rpr":
+                x, y, pa, k = st.args
+                i = st.comps[0]
+                # the line's direction against the swivel seen from the pin: along (+1) or back (-1)
+                D = _rot(p.pol_dir[:, k, :2], S0[:, i, 2])
+                w = _drawn(m, p, S0, pa) - _drawn(m, p, S0, y)
+                signs[:, n] = np.where(np.sum(D * w, -1) >= 0, 1.0, -1.0)
         return signs
 
     def angles(self, p: Params, theta: np.ndarray) -> np.ndarray:
@@ -460,6 +482,23 @@ def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, 
                     u = -bb + signs[b, ops[n, 6]] * np.sqrt(disc if disc > 0 else 0.0)
                     C = L + u * D
                     _place_r(X, R, i, z[ai], PA, z[x], C, r0)
+                elif k == _RPR:
+                    # R (conj(d) (Q - P)) has imaginary part e = Im(conj(d) (zL - zx)): the
+                    # line of i (base zL, direction d, local) passes through Q
+                    i, x, y, pa, kk = ops[n, 1], ops[n, 2], ops[n, 3], ops[n, 4], ops[n, 5]
+                    P = X[kc[y]] + R[kc[y]] * z[y]
+                    Q = X[kc[pa]] + R[kc[pa]] * z[pa]
+                    d = pol_dir[kk]
+                    w = np.conj(d) * (Q - P)
+                    aw = _norm(w)
+                    e = (np.conj(d) * (z[pol_b[kk]] - z[x])).imag
+                    sg = e / aw if aw > 0 else 2.0
+                    if not abs(sg) <= 1.0:
+                        lock = True
+                        sg = 0.0
+                    q = (w * (1.0 / aw)) * (signs[b, ops[n, 6]] * np.sqrt(1.0 - sg * sg) - 1j * sg)
+                    R[i] = q
+                    X[i] = P - q * z[x]
             for c in range(N):  # a degenerate step (coincident points) leaves NaN: a failure too
                 nan = X[c].real + X[c].imag + R[c].real + R[c].imag
                 if nan != nan:

@@ -466,13 +466,28 @@ class SynthesisResult:
     def best(self) -> Candidate:
         return self.candidates[0]
 
-    def assembly(self, k: int = 0) -> Assembly:
-        """The placed assembly of candidate k (its marker ``P`` traces the fitted curve)."""
+    def assembly(self, k: int = 0, real_gears: bool = True) -> Assembly:
+        """The placed assembly of candidate k (its marker ``P`` traces the fitted curve).
+
+        ``real_gears``: a geared type gets integer teeth on one module that meshes its drawn
+        distance, and an idler for a positive ratio (``gears.geared_types.real_gears``; the
+        motion is unchanged); where no idler fits, its gears stay the pitch circles of the type.
+        """
+        from mechhw.design.gears.geared_types import real_gears as with_teeth
+        from mechhw.errors import GearError
+
         c = self.candidates[k]
         mt = mech.get(c.type)
-        if c.result is None:
-            return place_assembly(mt.build(c.match.params), c.match.similarity)
-        return place_assembly(mt.build(c.result.params), c.result.similarity, c.result.phase_shift)
+        r = c.result
+        p, sim, shift = (c.match.params, c.match.similarity, 0.0) if r is None else (r.params, r.similarity,
+                                                                                     r.phase_shift)
+        asm = mt.build(p)
+        if real_gears and mt.gear_ratio is not None:
+            try:
+                asm = with_teeth(c.type, p).assembly
+            except GearError:
+                pass
+        return place_assembly(asm, sim, shift)
 
 
 def type_problem(type_name: str):

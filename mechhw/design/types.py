@@ -331,7 +331,7 @@ _BUILTIN = {
         Parameter("ground_angle", "angle", "ground.D", ("ground.A",)),
         Parameter("u", "along", "coupler.P", ("coupler.B", "coupler.C")),
         Parameter("v", "left", "coupler.P", ("coupler.B", "coupler.C"))],
-    "crank_slider": None,  # its line offset and angle move the line, not a point: closed form only
+    "crank_slider": None,  # its offset and line angle move a line, not a point: closed form only
     "jansen": lambda: [
         Parameter("a", "x", "ground.Z", scale=-1.0), _L("b", "upper.J1", "upper.Z"), _L("c", "link_c.J2", "link_c.Z"),
         _L("d", "upper.J3", "upper.Z"), _L("e", "upper.J3", "upper.J1"), _L("f", "link_f.J4", "link_f.J3"),
@@ -348,6 +348,13 @@ for _r in ("r-2", "r-1", "r1", "r2"):
         _L("link1", "link1.J", "link1.B"), _L("link2", "link2.J", "link2.B"),
         Parameter("u", "along", "link1.P", ("link1.B", "link1.J")),
         Parameter("v", "left", "link1.P", ("link1.B", "link1.J"))]
+    _BUILTIN[f"geared_slider_{_r}"] = lambda: [
+        Parameter("distance", "radius", "ground.O2", ("ground.O1",)),
+        Parameter("ground_angle", "angle", "ground.O2", ("ground.O1",)),
+        Parameter("crank1", "radius", "gear1.B", ("gear1.O",)), Parameter("crank2", "radius", "gear2.Q", ("gear2.O",)),
+        Parameter("phase2", "angle", "gear2.Q", ("gear2.O",)), _L("length", "link.E", "link.B"),
+        Parameter("u", "along", "link.P", ("link.B", "link.E")),
+        Parameter("v", "left", "link.P", ("link.B", "link.E"))]
 
 
 @functools.lru_cache(maxsize=None)

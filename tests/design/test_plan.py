@@ -82,3 +82,21 @@ def test_lockup_is_flagged_per_member_and_phase():
     th = 2 * np.pi * t
     dist = np.hypot(29.0 * np.cos(th) - 40.0, 29.0 * np.sin(th))
     assert r.bad[0].tolist() == (dist > 35.0 + 30.0).tolist() and r.bad.any()
+
+
+@pytest.mark.parametrize("ratio", ["r-2", "r-1", "r1", "r2"])
+def test_a_link_sliding_through_a_swivel_is_closed_form(ratio):
+    """Geared slider: the link pinned on gear 1 slides through a swivel on gear 2. The plan
+    places it in closed form (no Newton); its path is the type's closed form, and Newton on
+    the same model agrees to its own tolerance."""
+    from mechhw.design import mechanisms
+
+    mt = mechanisms.get(f"geared_slider_{ratio}")
+    t = np.arange(48) / 48
+    for p in mt.sample(np.random.default_rng(5), 4):
+        m = compile_assembly(mt.build(p))
+        assert build_plan(m).complete
+        res = solve(m, t, check_rank=False)
+        np.testing.assert_allclose(res.markers[0, :, 0], mt.trace(p, t), atol=1e-9)
+        newton = solve(m, t, check_rank=False, closed_form=False)
+        np.testing.assert_allclose(newton.states, res.states, atol=1e-5)

@@ -13,7 +13,8 @@ from mechhw.design.types import Parameter, ParamType, builtin, simulate_type
 from mechhw.errors import AssemblyError, InputError
 from mechhw.files.mechanism_type import load_type, type_from_dict
 from mechhw.files.toml import read_toml
-from tests.design.linkages import fourbar_closed_form
+from mechhw.design.assembly import Component, PointOnLine, PointRef
+from tests.design.linkages import fourbar, fourbar_closed_form
 
 ROOT = Path(__file__).resolve().parents[2]
 FOURBAR_FILE = ROOT / "configs" / "mechanisms" / "fourbar.toml"
@@ -53,7 +54,8 @@ def test_file_type_measures_its_default_and_reads_bounds_in_degrees():
 
 
 @pytest.mark.parametrize("name", ["fourbar", "jansen", "geared_fivebar_r-2", "geared_fivebar_r-1",
-                                  "geared_fivebar_r1", "geared_fivebar_r2"])
+                                  "geared_fivebar_r1", "geared_fivebar_r2", "geared_slider_r-2",
+                                  "geared_slider_r-1", "geared_slider_r1", "geared_slider_r2"])
 def test_builtin_types_through_the_data_path_match_their_closed_forms(name):
     mt = mechanisms.get(name)
     typ = builtin(name)
@@ -141,6 +143,16 @@ def test_bad_type_files_name_the_field(edit, field):
 
 
 def test_a_type_the_plan_cannot_place_is_refused():
-    gs = mechanisms.get("geared_slider_r-1")  # its link slides through a swivel: Newton, not the plan
-    with pytest.raises(AssemblyError, match="closed-form plan"):
-        ParamType("gs", gs.build(gs.default), [Parameter("crank1", "radius", "gear1.B", ("gear1.O",))])
+    # a block held by two points on a ground line and nothing else: no closed-form step reaches it
+    asm = fourbar()
+    asm.components.append(Component("block", {"S": [50.0, 0.0, 0.0], "T": [60.0, 0.0, 0.0]}))
+    asm.components[0].points["L"] = np.array([50.0, 0.0, 0.0])
+    asm.connections.append(PointOnLine(PointRef("block", "S"), PointRef("ground", "L"), [1, 0, 0]))
+    asm.connections.append(PointOnLine(PointRef("block", "T"), PointRef("ground", "L"), [1, 0, 0]))
+    with pytest.raises(AssemblyError, match="cannot place block"):
+        ParamType("slab", asm, [Parameter("crank", "length", "crank.B", ("crank.A",))])
+    tilted = fourbar()
+    for c in tilted.components:
+        c.euler = np.array([0.3, 0.0, 0.0])
+    with pytest.raises(AssemblyError, match="not planar"):
+        ParamType("tilted", tilted, [Parameter("crank", "length", "crank.B", ("crank.A",))])
