@@ -9,11 +9,11 @@ Measured in one run:
      ``step_fast`` loop against mechhw's ``compile_batch`` + batched ``solve``.
 
 pylinkage is a benchmark-only peer, never a mechhw dependency: without it this script
-says so and writes "not installed" in its section. Without numba, pylinkage's
-``step_fast`` runs its kernel as plain Python; the script says which ran. To keep mechhw's
-environment as it is, numba can live in a throw-away venv that sees it:
-``python -m venv --system-site-packages /tmp/v && /tmp/v/bin/pip install numba``, then run this
-script with ``/tmp/v/bin/python``.
+says so and writes "not installed" in its section. numba compiles both sides' kernels
+(mechhw's closed-form plan and pylinkage's ``step_fast``); without it both run as plain
+Python and the script says so. The headline ratios are also measured interleaved
+(alternating rounds), which keeps them meaningful on a busy machine. Also measured:
+``simulate_type("jansen", P, 100)``, the batch path from a parameter matrix.
 
 Writes the ``## Against pylinkage (Jansen leg)`` section of benchmarks/RESULTS.md (other
 sections are left as they are) and prints it.

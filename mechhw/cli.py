@@ -108,7 +108,10 @@ def _add_db(sub) -> None:
     b = dsub.add_parser("build", help="explore the mechanism types by Poisson-disk sampling; writes an NPZ")
     b.add_argument("--types", nargs="+", help="mechanism types (default: the 8 geared types)")
     b.add_argument("--max-per-type", type=int, default=3000, help="curves per type (default 3000)")
-    b.add_argument("--workers", type=int, default=2, help="processes, one type each at a time (default 2)")
+    b.add_argument("--workers", type=int, default=2,
+                   help="worker processes: a dask LocalCluster (or a process pool without dask) (default 2)")
+    b.add_argument("--scheduler", metavar="ADDRESS", help="run on this dask.distributed scheduler (docs/atlas.md)")
+    b.add_argument("--shards", type=int, default=1, help="exploration tasks per type (default 1)")
     b.add_argument("--radius", type=float, default=None, help="Poisson-disk radius in metric units")
     b.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     b.add_argument("--metric", help="metric JSON from `mechhw metric train` (default: the shipped metric)")
@@ -120,7 +123,8 @@ def _run_db_build(args) -> int:
     from mechhw.jobs.db import build_database
 
     db, out = build_database(args.types, max_per_type=args.max_per_type, workers=args.workers, seed=args.seed,
-                             radius=args.radius, out=args.out, metric_path=args.metric)
+                             radius=args.radius, out=args.out, metric_path=args.metric, scheduler=args.scheduler,
+                             shards=args.shards)
     for t, s in db.stats.items():
         print(f"{t}: {s['accepted']} curves from {s['probes']} probes ({s['infeasible']} infeasible, "
               f"{s['rejected']} rejected) in {s['seconds']:.1f} s{' (saturated)' if s['saturated'] else ''}")
@@ -153,6 +157,9 @@ def _add_synthesize(sub) -> None:
     p.add_argument("--timing", choices=("pair", "linkage"), default="pair",
                    help="a curve with phases: pair = untimed linkage + a non-circular pair that times it (default); "
                         "linkage = the linkage itself fitted to the timing")
+    p.add_argument("--module", type=float, help="tooth module in mm for a geared result: the distance is snapped to "
+                                                "integer teeth and the rest re-optimized (default: the module that "
+                                                "meshes the optimized distance)")
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.set_defaults(func=_run_synthesize)
 
@@ -162,7 +169,8 @@ def _run_synthesize(args) -> int:
 
     res, info, files = synthesize_file(args.curve, args.out, types=args.types, top=args.top,
                                        gearbox=_parse_gearbox(args.gearbox), db_path=args.db,
-                                       time_limit=args.time_limit, method=args.method, timing=args.timing)
+                                       time_limit=args.time_limit, method=args.method, timing=args.timing,
+                                       module=args.module)
     b = info["best"]
     t = info["timings_s"]
     print(f"best: {b['type']} rms {b['rms_mm']:.3g} mm, max {b['max_mm']:.3g} mm "
@@ -362,9 +370,30 @@ def _run_design(args) -> int:
     return 0
 
 
+# ----- build --------------------------------------------------------------------------------
+def _add_build(sub) -> None:
+    p = sub.add_parser("build", help="printable parts of a character or design: layers, supports, STL/3MF, report "
+                                     "(docs/build.md)")
+    p.add_argument("file", metavar="CHARACTER_OR_DESIGN", help="character TOML (designed first) or assembly TOML")
+    p.add_argument("--out", default="out", help="output directory (default ./out)")
+    p.add_argument("--check-phases", type=int, default=72, help="phases of the exact intersection check, a divisor "
+                                                                "of 72 (default 72)")
+    p.set_defaults(func=_run_build)
+
+
+def _run_build(args) -> int:
+    from mechhw.jobs.build import build_file
+
+    res = build_file(args.file, args.out, check_steps=args.check_phases, progress=lambda m: print("- " + m, flush=True))
+    print(res.summary())
+    print(f"wrote {len(res.files)} files in {args.out}/ (report.md, parts/, assembly.3mf, motion.csv, layers.svg, "
+          f"layers.dxf, design.toml, animation.gif) in {res.seconds['total']:.1f} s")
+    return 0
+
+
 # ----- registry ---------------------------------------------------------------------------
 ADDERS = [_add_demo, _add_simulate, _add_sim, _add_metric, _add_db, _add_synthesize, _add_drive, _add_bench,
-          _add_export, _add_gears, _add_gui, _add_layers, _add_design]
+          _add_export, _add_gears, _add_gui, _add_layers, _add_design, _add_build]
 
 
 def build_parser() -> argparse.ArgumentParser:

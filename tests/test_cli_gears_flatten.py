@@ -35,7 +35,8 @@ def test_cli_writes_the_pair_and_the_design(tmp_path, capsys):
     out = tmp_path / "o"
     assert main(["gears", "flatten", str(CRANK), "--device", str(XM430), "--knots", "12", "--out", str(out)]) == 0
     assert "peak motor torque" in capsys.readouterr().out
-    assert sorted(p.name for p in out.iterdir()) == ["design.toml", "flatten.json", "gears.json", "gears.svg", "pitch.csv"]
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["design.toml", "flatten.json", "gears.json", "gears.svg", "pitch.csv"]
     info = json.loads((out / "flatten.json").read_text())
     assert info["torque_after_Nm"]["peak"] < info["torque_before_Nm"]["peak"]
     assert info["torque_before_Nm"]["peak"] == pytest.approx(MGR, rel=1e-4)

@@ -1,4 +1,4 @@
-"""`mechhw synthesize` on a timed curve: the untimed mechanism plus a non-circular timing pair.
+"""`mechhw synthesize` on a timed curve (the untimed mechanism plus a non-circular timing pair) and with --module.
 
 The target is a four-bar's coupler curve whose point j is reached at input phase phi_j = j / m
 but at the four-bar's phase h(phi_j), h(phi) = phi + 0.4 sin(2 pi phi) / (2 pi): a known,
@@ -54,3 +54,31 @@ def test_timed_curve_gives_linkage_plus_pair(tmp_path):
     k = (np.arange(720)[:, None] + np.round(PHI * 720).astype(int)[None]) % 720  # every common shift
     miss = np.linalg.norm(placed[k] - pts[None], axis=2).max(axis=1)
     assert miss.min() > 5 * err.max()
+
+
+def test_module_snaps_the_gears_and_reports_what_it_cost(tmp_path):
+    """--module: the written geared mechanism meshes teeth of that module (distance m (z1 + z2) / 2)
+    and result.json's gear_snap reports the curve error before and after, which the file reproduces."""
+    from mechhw.design.synthesis import curve_distance
+
+    mt = M.get("geared_fivebar_r-1")
+    pts = mt.trace(mt.default, np.arange(20) / 20)[:, :2] * 1.3 + np.array([50.0, 10.0])
+    f = tmp_path / "c.csv"
+    f.write_text("x,y\n" + "".join(f"{x:.6f},{y:.6f}\n" for x, y in pts))
+    out = tmp_path / "out"
+    assert main(["synthesize", str(f), "--top", "2", "--time-limit", "3", "--module", "1.5", "--out", str(out)]) == 0
+    info = json.loads((out / "result.json").read_text())
+    snap = info["gear_snap"]
+    assert snap["module_mm"] == 1.5 and snap["rms_mm"]["reoptimized"] <= snap["rms_mm"]["snapped"] + 1e-12
+    asm = load_assembly(out / "assembly.toml")
+    comps = {c.name: c for c in asm.components}
+    z1, z2 = snap["teeth"][:2]
+    d = np.linalg.norm(comps["gear1"].position[:2] - comps["gear2"].position[:2])
+    if M.get(info["best"]["type"]).gear_ratio < 0:
+        assert d == pytest.approx(1.5 * (z1 + z2) / 2, rel=1e-9)
+    for name, z in zip(("gear1", "gear2"), (z1, z2)):
+        assert np.linalg.norm(comps[name].points["pitch"]) == pytest.approx(1.5 * z / 2, rel=1e-9)
+    tr = simulate(asm, np.arange(720) / 720)
+    dist = curve_distance(pts, tr.markers[:, 0, :2])
+    assert np.sqrt(np.mean(dist ** 2)) == pytest.approx(snap["rms_mm"]["reoptimized"], rel=1e-3, abs=1e-4)
+    assert info["best"]["rms_mm"] == pytest.approx(snap["rms_mm"]["reoptimized"])

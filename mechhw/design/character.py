@@ -524,10 +524,10 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     cd = CurveDesign(act, chain, type_name, p, sim, teeth, {}, layer, r3.rms, r3.max_error, r2.rms,
                      clock() - t0, len(ok), ext, box)
     cd.gears = mechanism_gears(cd, ch.module)
-    if act.timed:  # the mechanism phase of each target point, for the timing pair (drivetrain)
+    if act.timed:  # the phase at which the mechanism passes each target point, for the timing pair
         from mechhw.design.fit import closest_correspondence
 
-        cd.fit_phases = closest_correspondence(r3.curve, act.curve)
+        cd.fit_phases = _passing_phases(closest_correspondence(r3.curve, act.curve), r3.phases, act.phases)
     return cd
 
 
@@ -540,6 +540,14 @@ def arc_phases(curve, phases) -> np.ndarray:
     out = np.empty(len(c))
     out[order] = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / seg.sum()
     return out
+
+
+def _passing_phases(closest, fitted, wanted) -> np.ndarray:
+    """Each target point's closest phase on the traced curve where those run forward in the wanted
+    timing order, else the phases the fit paired them with."""
+    o = np.argsort(np.mod(wanted, 1.0), kind="stable")
+    step = np.mod(np.diff(np.asarray(closest, float)[o]) + 0.5, 1.0) - 0.5
+    return np.asarray(closest if np.all(step > 0) else fitted, float)
 
 
 def _box_text(box: GearBox) -> str:

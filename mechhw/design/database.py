@@ -164,7 +164,7 @@ def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADI
             seed: int = 0, box: float = DEFAULT_BOX, probes_per_sample: int = PROBES_PER_SAMPLE,
             batch: int = BATCH, global_fraction: float = GLOBAL_FRACTION, max_probes: int | None = None, patience: int | None = None,
             n_trace: int = N_TRACE, progress: Callable[[int], None] | None = None,
-            cancel: Callable[[], bool] | None = None) -> TypeSamples:
+            cancel: Callable[[], bool] | None = None, lower=None, upper=None, stream=()) -> TypeSamples:
     """Poisson-disk sampling of one type's motions in metric space (Sec. 4.1).
 
     Every batch holds ``probes_per_sample`` probes around each of the oldest unexpanded
@@ -174,14 +174,17 @@ def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADI
     curve) or when ``patience`` probes in a row (default 8 batches) brought nothing new.
     ``progress(n)`` is called with the number of newly accepted curves after each batch;
     ``cancel() -> True`` ends the sampling after the current batch (what was accepted is kept).
+    ``lower, upper (k,)``: explore only this part of the type's box (a shard, :func:`shard_box`);
+    ``stream``: extra integers for the random stream (a shard's index), empty for the whole box.
     """
     from mechhw.design import metric as metric_mod
 
     t0 = time.perf_counter()
     mt = mech.get(type_name)
     w = (metric or metric_mod.default_metric()).weights
-    rng = np.random.default_rng([seed] + [ord(ch) for ch in mt.name])  # reproducible per type
-    lo, hi = mt.lower, mt.upper
+    rng = np.random.default_rng([seed] + [int(x) for x in stream] + [ord(ch) for ch in mt.name])  # per type
+    lo = mt.lower if lower is None else np.asarray(lower, float)
+    hi = mt.upper if upper is None else np.asarray(upper, float)
     span = hi - lo
     max_probes = int(max_probes or 60 * max_curves)
     patience = int(patience or 8 * batch)
@@ -234,6 +237,59 @@ def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADI
     k = mt.nparams
     return TypeSamples(mt.name, np.array(params).reshape(-1, k), np.array(curves).reshape(-1, n_trace, 2),
                        probes, infeasible, rejected, time.perf_counter() - t0, saturated)
+
+
+# ----- shards: one type explored as several independent tasks, merged in task order --------------------
+def shard_box(type_name: str, shard: int, shards: int):
+    """(lower, upper) (k,) of shard ``shard`` of ``shards``: the type's box cut into equal slabs
+    along its first parameter."""
+    mt = mech.get(type_name)
+    lo, hi = mt.lower.copy(), mt.upper.copy()
+    edges = np.linspace(mt.lower[0], mt.upper[0], shards + 1)
+    lo[0], hi[0] = edges[shard], edges[shard + 1]
+    return lo, hi
+
+
+def explore_shard(type_name: str, shard: int, shards: int, weights, **kwargs) -> TypeSamples:
+    """Explore one shard (``explore`` on ``shard_box``, its own random stream); with
+    ``shards == 1`` exactly ``explore`` of the whole type. A plain top-level function of
+    plain arguments, so that process pools and cluster workers can run it."""
+    from mechhw.design import metric as metric_mod
+
+    m = metric_mod.Metric(np.asarray(weights, float))
+    if shards == 1:
+        return explore(type_name, metric=m, **kwargs)
+    lo, hi = shard_box(type_name, shard, shards)
+    return explore(type_name, metric=m, lower=lo, upper=hi, stream=(shard, shards), **kwargs)
+
+
+def merge_shards(parts: list[TypeSamples], weights, radius: float, max_curves: int | None = None) -> TypeSamples:
+    """One type's shards merged in the given (task) order: a curve closer than ``radius`` to a
+    curve of an earlier shard is dropped (counted as rejected), so the result is a Poisson-disk
+    set again and depends only on the parts and their order, never on which finished first."""
+    if len(parts) == 1:
+        return parts[0]
+    mt = mech.get(parts[0].type)
+    anchor = mt.anchor(mt.default)[:2]
+    kept_p, kept_c, stored = [], [], None
+    extra = 0
+    for s in parts:
+        if not s.accepted:
+            continue
+        d = cv.describe(s.curves, anchor)
+        keep = np.ones(s.accepted, bool) if stored is None else ~close_pairs(d, stored, weights, radius).any(axis=1)
+        extra += int((~keep).sum())
+        kept_p.append(s.params[keep])
+        kept_c.append(s.curves[keep])
+        stored = d[keep] if stored is None else cv.Descriptors.concat([stored, d[keep]])
+    k, n = parts[0].params.shape[1], parts[0].curves.shape[1]
+    params = np.concatenate(kept_p) if kept_p else np.zeros((0, k))
+    curves = np.concatenate(kept_c) if kept_c else np.zeros((0, n, 2))
+    if max_curves is not None:
+        params, curves = params[:max_curves], curves[:max_curves]
+    return TypeSamples(parts[0].type, params, curves, sum(s.probes for s in parts), sum(s.infeasible for s in parts),
+                       sum(s.rejected for s in parts) + extra, sum(s.seconds for s in parts),
+                       all(s.saturated for s in parts))
 
 
 # ----- the database ------------------------------------------------------------------------------

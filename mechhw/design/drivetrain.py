@@ -53,7 +53,8 @@ class Design:
 def timing_profile(cd: CurveDesign, phases) -> None:
     """The phase profile input -> mechanism phase that meets the curve's timing (sets cd.profile, cd.phase0).
 
-    ``phases`` (m,) rev: the mechanism phase of each target point from the untimed fit."""
+    ``phases`` (m,) rev: the mechanism phase each target point was fitted at (its arc-length phase
+    plus the fit's shift); the profile maps each point's wanted input phase to it."""
     from mechhw.design.gears.noncircular import PhaseProfile
     from mechhw.errors import ProfileError
 

@@ -1,4 +1,5 @@
-"""Tracing a mechanism's marker and pairing its curve with a target (paper Sec. 4.2).
+"""Tracing a mechanism's marker and pairing its curve with a target (paper Sec. 4.2), and the
+small dense numerics of the optimizer (the trust-region run, variable scales and bounds).
 
 Distances of target points to a closed traced curve, and the three correspondences the
 optimizer alternates with: equal arc length (with the best start offset and direction),
@@ -8,16 +9,27 @@ Curves are (n, d) mm sampled at phases k/n of the input; phases are in revolutio
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import sys
 from typing import Callable
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from mechhw.design.assembly import Assembly
 from mechhw.design.model import compile_assembly
 from mechhw.design.solver import cycle_phases, solve
+from mechhw.errors import AssemblyError, MechhwError
 
 N_DENSE = 720  # phases of the traced curve for the reported errors
 N_CORR = 240  # phases of the traced curve for the correspondence steps
+
+
+class Infeasible(MechhwError):
+    """Parameters whose mechanism does not assemble or move over a whole cycle."""
+
+    exit_code = 3
 
 
 def trace(build: Callable[[np.ndarray], Assembly], p, marker: str = "P", phases=None, steps: int = N_DENSE):
@@ -103,3 +115,96 @@ def best_shift(curve: np.ndarray, target: np.ndarray, phases: np.ndarray) -> flo
     den = c0 - 2 * c1 + c2
     frac = 0.5 * (c0 - c2) / den if den > 0 else 0.0
     return float(np.mod(sh[j] + np.clip(frac, -0.5, 0.5) / n, 1.0))
+
+
+def _trf(prob, theta_start, D, zlo, zhi, base, best, scale_F, maxiter, stop, report):
+    """scipy least_squares (bounded trust region) on the scaled residuals of Eq. 2; ``stop()``
+    ends it (time limit or cancel), ``report()`` is called after each evaluation."""
+    norm = np.sqrt(prob.m * scale_F)  # residuals in units of the span, like F / span^2
+    cache = {}
+    last = {}
+
+    def evaluate(z):
+        key = z.tobytes()
+        if key not in cache:
+            th = theta_start + D * z
+            if "r" in last and stop():  # out of time: a zero Jacobian ends the trust-region run
+                return last["r"] / norm, np.zeros_like(last["J"])
+            try:
+                r, J = prob.residuals(th, base)
+                f = 0.5 * float(r @ r) / prob.m
+                if f < best["F"]:
+                    best["F"], best["theta"] = f, th.copy()
+                last["r"], last["J"] = r, J
+                report()
+                cache.clear()
+                cache[key] = (r / norm, J * D / norm)
+            except (AssemblyError, Infeasible, np.linalg.LinAlgError):
+                if "r" not in last:
+                    raise
+                # not assemblable: a residual far worse than the last one makes the trust region shrink
+                cache[key] = (last["r"] * 1e3 / norm, last["J"] * D / norm)
+        return cache[key]
+
+    eps = 1e-12 * np.maximum(1.0, np.abs(np.where(np.isfinite(zlo), zlo, 0.0)))
+    z0 = np.clip(np.zeros(len(D)), np.where(np.isfinite(zlo), zlo + eps, zlo), np.where(np.isfinite(zhi), zhi - eps, zhi))
+    return least_squares(lambda z: evaluate(z)[0], z0, jac=lambda z: evaluate(z)[1], bounds=(zlo, zhi),
+                         method="trf", x_scale=1.0, max_nfev=maxiter, ftol=1e-12, xtol=1e-12, gtol=1e-12)
+
+
+def _placement_scales(dim: int, span: float) -> np.ndarray:
+    if dim == 2:
+        return np.array([0.05, 0.05, 0.05 * span, 0.05 * span])
+    return np.array([0.05, 0.05, 0.05, 0.05] + [0.05 * span] * 3)
+
+
+def _placement_bounds(v: np.ndarray, dim: int):
+    """Placement variables are free except log(scale), kept within a factor 20 of its start."""
+    lo = np.full(len(v), -np.inf)
+    hi = np.full(len(v), np.inf)
+    lo[0], hi[0] = v[0] - np.log(20.0), v[0] + np.log(20.0)
+    return lo, hi
+
+
+_BLAS_SYMBOLS = ("openblas_set_num_threads", "openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                 "scipy_openblas_set_num_threads64_")
+
+
+def _openblas_setters() -> list:
+    """(set, get) ctypes functions of every OpenBLAS loaded in this process (Linux; else none)."""
+    out = []
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = sorted({ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ".so" in ln})
+    except OSError:
+        return out
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in _BLAS_SYMBOLS:
+            getter = name.replace("set_", "get_")
+            if hasattr(lib, name) and hasattr(lib, getter):
+                out.append((getattr(lib, name), getattr(lib, getter)))
+                break
+    return out
+
+
+@contextlib.contextmanager
+def single_thread_blas():
+    """Run the block with OpenBLAS on one thread, then restore its thread counts.
+
+    The optimizer's matrices are tens of rows: LAPACK's threads only wait on each other,
+    and on a loaded machine a 64 x 45 SVD took 26 ms with 2 threads against 1.7 ms with
+    one. Affects the whole process while it runs; a no-op where no OpenBLAS is found.
+    """
+    setters = _openblas_setters() if sys.platform.startswith("linux") else []
+    old = [get() for _, get in setters]
+    for set_, _ in setters:
+        set_(1)
+    try:
+        yield
+    finally:
+        for (set_, _), n in zip(setters, old):
+            set_(n)

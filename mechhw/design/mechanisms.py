@@ -33,7 +33,8 @@ Conventions (all types):
   ``alpha_gear2 = ratio * alpha_gear1``; gear 1 carries the Driver. Negative ratios are an
   external pair at the shaft distance (``r1 + r2 = distance``); positive ratios need an idler:
   ``r1 + r2 = 2/3 distance`` leaving ``distance / 6`` for an idler on the line of centres
-  (the idler itself is for ``gears.py`` to add; kinematically the Phase connection is exact).
+  (``gears.geared_types.real_gears`` gives the integer teeth and adds the idler; kinematically
+  the Phase connection is exact).
 """
 from __future__ import annotations
 

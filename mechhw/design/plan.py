@@ -38,8 +38,10 @@ _NARGS = 10
 
 @dataclasses.dataclass
 class Step:
+    """One closed-form step: its kind, the components it makes known, its point indices."""
+
     kind: str
-    comps: tuple  # components this step makes known (pose) or gives a phase
+    comps: tuple
     args: tuple
 
 
@@ -66,13 +68,10 @@ class Plan:
 
 @dataclasses.dataclass
 class PlanResult:
-    """What one run of the plan gives for B members at T driver settings.
-
-    ``states (B, T, N, 3 or 6)``: (x, y, alpha) or full spatial states, mm and rad;
-    ``bad (B, T) bool``: a dyad could not close (lock-up); ``residual (B, T)``: max |C| over
-    every planar constraint row (mm or rad; NaN when not asked for); ``markers (B, T, M, 3)``
-    mm or None.
-    """
+    """One run of the plan for B members at T driver settings: ``states (B, T, N, 3 or 6)``
+    mm and rad; ``bad (B, T)``: a step could not close (lock-up) or was degenerate;
+    ``residual (B, T)``: max |C| over the rows the plan did not construct, or None;
+    ``markers (B, T, M, 3)`` mm, or None."""
 
     states: np.ndarray
     bad: np.ndarray
@@ -181,11 +180,8 @@ def build_plan(model: Model) -> Plan:
 
 
 def _distinct_pair(links):
-    for x in range(len(links)):
-        for y in range(x + 1, len(links)):
-            if links[x][0] != links[y][0]:
-                return links[x], links[y]
-    return None
+    """The first two pins to known bodies at different points of the body, or None."""
+    return next(((a, b) for i, a in enumerate(links) for b in links[i + 1:] if a[0] != b[0]), None)
 
 
 def _compile(m: Model, plan: Plan, angle: np.ndarray) -> None:

@@ -19,7 +19,7 @@ import numpy as np
 
 from mechhw.design.assembly import Assembly
 from mechhw.design.constraints import Planar, Spatial, dense, plain_states, rechart
-from mechhw.design.model import Model, compile_assembly, stack_models
+from mechhw.design.model import Model, Params, compile_assembly, stack_models
 from mechhw.design.solver import TWO_PI, Trajectory, lstsq_step, marker_positions, prepare, solve
 from mechhw.errors import AssemblyError
 
@@ -34,6 +34,7 @@ class Sensitivity:
     markers: np.ndarray  # (T, M, 3) mm
     dstates_dp: np.ndarray  # (T, N, 6, P)
     dmarkers_dp: np.ndarray  # (T, M, 3, P) mm per unit of each parameter
+    dmarkers_dt: np.ndarray | None = None  # (T, M, 3) mm per input revolution (``velocity``)
 
 
 def _steps(p: np.ndarray, rel: float) -> np.ndarray:
@@ -92,21 +93,20 @@ def to_plain_tangent(model: Model, S: np.ndarray, base, dS: np.ndarray) -> np.nd
 
 
 def sensitivities(build: Callable[[np.ndarray], Assembly], p, phases, rel_step: float = 1e-6,
-                  traj: Trajectory | None = None) -> Sensitivity:
+                  traj: Trajectory | None = None, velocity: bool = False) -> Sensitivity:
     """ds/dp and dx_marker/dp at ``phases`` for the assembly ``build(p)``.
 
-    ``traj`` may be passed when the motion at p is already solved at these phases.
+    ``traj`` may be passed when the motion at p is already solved at these phases;
+    ``velocity`` also gives dx_marker/dt from the same factorization.
     """
     p = np.asarray(p, float)
     P = len(p)
     phases = np.asarray(phases, float)
-    T = len(phases)
     base = compile_assembly(build(p))
     if traj is None:
-        traj = solve(base, phases).member(0)
+        traj = solve(base, phases, check_rank=False).member(0)
     else:
         traj = dataclasses.replace(traj, model=base)
-    states = traj.states
     h = _steps(p, rel_step)
     pert = []
     for k in range(P):
@@ -114,32 +114,81 @@ def sensitivities(build: Callable[[np.ndarray], Assembly], p, phases, rel_step: 
             q = p.copy()
             q[k] += sgn * h[k]
             pert.append(compile_assembly(build(q)))
-    stacked = stack_models([base] + pert)
+    return ift(traj, stack_models(pert).params, h, velocity)
+
+
+def type_sensitivities(typ, p, phases, rel_step: float = 1e-6, velocity: bool = False) -> Sensitivity:
+    """``sensitivities`` for a mechanism type (``types.ParamType``) at p (P,), phases (T,) rev.
+
+    The base and the 2P perturbed parameter sets come from the parameter matrix in one
+    call (no Assembly, no compile), the base motion from the type's closed-form plan, then
+    the same IFT (:func:`ift`). AssemblyError if the drawn pose or a phase does not
+    assemble.
+    """
+    p = np.asarray(p, float)
+    P = len(p)
+    t = np.asarray(phases, float)
+    h = _steps(p, rel_step)
+    Q = np.repeat(p[None], 2 * P + 1, axis=0)
+    k = np.arange(P)
+    Q[1 + 2 * k, k] += h
+    Q[2 + 2 * k, k] -= h
+    params, ok = typ.params(Q)
+    if not ok[0]:
+        raise AssemblyError(f"{typ.name}: the drawn pose cannot be assembled")
+    base = typ.model.with_params(params.take(np.array([0])))
+    bp = base.params
+    th = bp.drv_offset[:, None, :] + bp.drv_ratio[:, None, :] * TWO_PI * t[None, :, None]
+    r = typ.runner.run(bp, th, typ.signs, spatial=True, residual=True, markers=True)
+    size = max(1.0, float(np.abs(bp.points).max()), float(np.abs(bp.state0[..., :3]).max()))
+    bad = r.bad[0] | ~(r.residual[0] <= 1e-9 * size)
+    if bad.any():
+        raise AssemblyError(f"{typ.name}: cannot assemble at phase {t[int(np.argmax(bad))]:.4f} rev")
+    traj = Trajectory(base, t, r.states[0], r.markers[0])
+    return ift(traj, params.take(np.arange(1, 2 * P + 1)), h, velocity)
+
+
+def ift(traj: Trajectory, pert: Params, h: np.ndarray, velocity: bool = False) -> Sensitivity:
+    """Eq. 4 for the solved motion ``traj`` (batch-1 model, T phases) of parameters p.
+
+    ``pert``: the compiled parameters of p + h_k e_k and p - h_k e_k, in that order for
+    k = 0..P-1 (2P members, same topology); ``h (P,)`` the steps. dC/dp by central
+    differences of the constraints at the solved states (no re-solve); one batched
+    factorization of dC/ds per phase serves all P right-hand sides (and dC/dt with
+    ``velocity``).
+    """
+    base, phases, states = traj.model, traj.phases, traj.states
+    T, P = len(phases), len(h)
     form, S, J, th, chart = state_jacobian(traj)
-    # dC/dp at fixed states: evaluate all 2P perturbed parameter sets at all T states
-    idx = np.repeat(np.arange(1, 2 * P + 1), T)
-    pp = stacked.params.take(idx)
+    # dC/dp at fixed states: all 2P perturbed parameter sets at all T states in one evaluation
+    pp = pert.take(np.repeat(np.arange(2 * P), T))
     Srep = np.tile(S, (2 * P,) + (1,) * (S.ndim - 1))
     threp = pp.drv_offset + pp.drv_ratio * TWO_PI * np.tile(phases, 2 * P)[:, None]
     C, _ = form.evaluate(pp, Srep, threp, jac=False) if chart is None else form.evaluate(
         pp, Srep, threp, jac=False, base=np.tile(chart, (2 * P, 1, 1, 1)))
     C = C.reshape(P, 2, T, -1)
-    dCdp = ((C[:, 0] - C[:, 1]) / (2 * h[:, None, None])).transpose(1, 2, 0)  # (T, m, P)
-    dS = _pinv_apply(J, dCdp)  # (T, n, P)
-    N = base.n_comp
-    d = form.dof
-    dS_form = dS.reshape(T, N, d, P)
+    rhs = ((C[:, 0] - C[:, 1]) / (2 * h[:, None, None])).transpose(1, 2, 0)  # (T, m, P)
+    if velocity:
+        dCdt = np.zeros((T, form.m, 1))
+        dCdt[:, form.theta_rows(), 0] = -TWO_PI * base.params.drv_ratio[0]
+        rhs = np.concatenate([rhs, dCdt], axis=2)
+    sol = _pinv_apply(J, rhs)  # (T, n, P (+1))
+    N, d = base.n_comp, form.dof
+    dS_form = sol[..., :P].reshape(T, N, d, P)
     dS = to_plain_tangent(base, S, chart, dS_form)
     # markers: x = T_c + R_c x(p): explicit part by differences, implicit part via dS
     mk = marker_positions(base, states[None])[0]
     dmk = np.zeros(mk.shape + (P,))
+    vel = None
     if len(base.marker_point):
-        mp = stacked.params.take(np.arange(1, 2 * P + 1))
-        xs = marker_positions(base, np.broadcast_to(states, (2 * P,) + states.shape), mp)  # (2P, T, M, 3)
+        xs = marker_positions(base, np.broadcast_to(states, (2 * P,) + states.shape), pert)  # (2P, T, M, 3)
         xs = xs.reshape(P, 2, T, -1, 3)
         dmk = ((xs[:, 0] - xs[:, 1]) / (2 * h[:, None, None, None])).transpose(1, 2, 3, 0)
-        dmk = dmk + marker_state_jacobian(base, S, chart) @ _marker_dS(base, dS_form)
-    return Sensitivity(base, phases, states, mk, dS, dmk)
+        mj = marker_state_jacobian(base, S, chart)
+        dmk = dmk + mj @ _marker_dS(base, dS_form)
+        if velocity:
+            vel = (mj @ _marker_dS(base, sol[..., P:].reshape(T, N, d, 1)))[..., 0]
+    return Sensitivity(base, phases, states, mk, dS, dmk, vel)
 
 
 def _marker_dS(model: Model, dS: np.ndarray) -> np.ndarray:

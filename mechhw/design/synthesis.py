@@ -43,18 +43,23 @@ from scipy.optimize import minimize
 
 from mechhw.design import mechanisms as mech
 from mechhw.design.assembly import Assembly
-from mechhw.design.fit import (  # noqa: F401  (trace and curve_distance are part of this module's API)
+from mechhw.design.fit import (  # noqa: F401  (trace, curve_distance and Infeasible are part of this module's API)
     N_CORR,
     N_DENSE,
+    Infeasible,
+    _placement_bounds,
+    _placement_scales,
+    _trf,
     arc_correspondence,
     best_shift,
     closest_correspondence,
+    single_thread_blas,
     curve_distance,
     trace,
 )
 from mechhw.design.model import compile_assembly
 from mechhw.design.placement import Similarity, place_assembly, rotation_derivatives
-from mechhw.design.sensitivity import marker_state_jacobian, phase_tangent, sensitivities
+from mechhw.design.sensitivity import sensitivities, type_sensitivities
 from mechhw.design.solver import solve
 from mechhw.errors import AssemblyError, MechhwError
 
@@ -73,12 +78,6 @@ __all__ = [
 _INFEASIBLE = 1e12  # objective (normalized) returned for parameters that do not assemble
 
 
-class Infeasible(MechhwError):
-    """Parameters whose mechanism does not assemble or move over a whole cycle."""
-
-    exit_code = 3
-
-
 # ----- the objective ----------------------------------------------------------------------------------
 class _Problem:
     """Eq. 2 and its gradient (Eq. 3). theta = [p (P), placement (0, 4 or 7), extra]; extra is
@@ -95,6 +94,7 @@ class _Problem:
         self.extra = extra
         self.n_place = (4 if self.dim == 2 else 7) if transform else 0
         self.evaluations = 0
+        self.param_type = None  # a types.ParamType: the fast path (set by optimize)
         # The placement is optimized about pivots: xw = s R (x - c0) + c1 + tau, c0 the start
         # curve's centroid (mechanism frame), c1 the target's. Rotating about the anchor
         # instead couples angle and translation badly when the curve is far from the anchor.
@@ -133,10 +133,15 @@ class _Problem:
             if reason:
                 raise Infeasible(reason)
         t = np.mod(phases, 1.0)
+        if self.param_type is not None:  # closed-form plan and the parameter matrix: no Assembly
+            sens = type_sensitivities(self.param_type, p, t, rel_step=self.rel_step, velocity=velocity)
+            k = sens.model.marker_names.index(self.marker)
+            v = sens.dmarkers_dt[:, k, : self.dim] if velocity else None
+            return sens.markers[:, k, : self.dim], sens.dmarkers_dp[:, k, : self.dim], v
         order = np.argsort(t, kind="stable")
         model = compile_assembly(self.build(p))
         traj = solve(model, t[order], check_rank=False).member(0)
-        sens = sensitivities(self.build, p, t[order], rel_step=self.rel_step, traj=traj)
+        sens = sensitivities(self.build, p, t[order], rel_step=self.rel_step, traj=traj, velocity=velocity)
         k = sens.model.marker_names.index(self.marker)
         x = np.empty((self.m, 3))
         J = np.empty((self.m, 3, self.P))
@@ -144,11 +149,8 @@ class _Problem:
         J[order] = sens.dmarkers_dp[:, k]
         v = None
         if velocity:
-            S, chart, ds = phase_tangent(traj)
-            mj = marker_state_jacobian(traj.model, S, chart)[:, k]  # (m, 3, d)
-            comp = traj.model.point_comp[traj.model.marker_point[k]]
             v = np.empty((self.m, 3))
-            v[order] = np.einsum("tid,td->ti", mj, ds[:, comp])
+            v[order] = sens.dmarkers_dt[:, k]
             v = v[:, : self.dim]
         return x[:, : self.dim], J[:, : self.dim], v
 
@@ -230,7 +232,7 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
              feasible: Callable[[np.ndarray], str | None] | None = None, outer: int = 3, maxiter: int = 150,
              rel_step: float = 1e-6, time_limit: float | None = None, method: str = "lbfgsb",
              progress: Callable[[float, str], None] | None = None,
-             cancel: Callable[[], bool] | None = None) -> OptimizeResult:
+             cancel: Callable[[], bool] | None = None, param_type=None) -> OptimizeResult:
     """Minimize Eq. 2 over the parameters of any assembly builder (and its placement).
 
     build(p) -> Assembly; p0, lower, upper (P,) (use +-inf for unbounded); target (m, 2|3)
@@ -246,7 +248,10 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
     progress(done, message): called after every evaluation with the fraction (0..1) of the
     budget used (evaluations of ``outer * maxiter``, or time of ``time_limit``) and the best
     F so far; cancel() -> True stops at the next evaluation like the time limit does (the
-    best point so far is returned, ``message`` "cancelled").
+    best point so far is returned, ``message`` "cancelled"). param_type: the same mechanism
+    as a ``types.ParamType`` (same parameter order): motions, traces and IFT sensitivities
+    then come from its closed-form plan and parameter matrix, with no Assembly per
+    evaluation (``build`` is still what the result describes).
     """
     if method not in ("lbfgsb", "trf"):
         raise ValueError(f"method must be 'lbfgsb' or 'trf', got {method!r}")
@@ -277,10 +282,21 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
         raise ValueError(f"a {sim0.dim}-D placement for a {dim}-D target")
     extra = "shift" if timing else "phases"
     prob = _Problem(build, target, marker, transform, feasible, P, sim0, rel_step, extra)
+    prob.param_type = param_type
+
+    def tracer(p, steps):
+        """The marker path (steps, 3) mm at phases k/steps."""
+        if param_type is None:
+            return trace(build, p, marker, steps=steps)
+        r = param_type.simulate(np.asarray(p, float)[None], steps)
+        if not r.ok[0]:
+            raise AssemblyError(f"{param_type.name}: {r.failures[0]}")
+        return r.marker(marker)[0]
+
     span = float(np.max(np.ptp(target, axis=0)))
     t_given = None if not timing else (np.arange(m) / m if phases is None else np.asarray(phases, float))
     if transform:
-        prob.c0 = trace(build, np.clip(p0, lower, upper), marker, steps=N_CORR)[:, :dim].mean(0)
+        prob.c0 = tracer(np.clip(p0, lower, upper), N_CORR)[:, :dim].mean(0)
         prob.c1 = target.mean(0)
     place0 = prob.placement_vector(sim0) if transform else np.zeros(0)
     # variable scaling: a unit step of z is ~5 % of a parameter's range / of the target's span
@@ -293,7 +309,7 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
 
     def dense(theta_, steps=N_DENSE):
         p, sim = prob.split(theta_)
-        return sim.apply(trace(build, p, marker, steps=steps)[:, :dim])
+        return sim.apply(tracer(p, steps)[:, :dim])
 
     def correspond(theta_, first):
         """theta with its extra block set from the densely traced curve, and that curve."""
@@ -338,8 +354,9 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
             res = minimize(fun, np.zeros(len(theta)), jac=True, method="L-BFGS-B", bounds=zb, options=opts)
             iterations += int(res.nit)
         else:
-            res = _trf(prob, theta_start, D, zlo, zhi, t_given, best, scale_F, maxiter, stop,
-                       lambda it=it: report(it, best["F"]))
+            with single_thread_blas():  # tiny dense problems: BLAS threads only contend
+                res = _trf(prob, theta_start, D, zlo, zhi, t_given, best, scale_F, maxiter, stop,
+                           lambda it=it: report(it, best["F"]))
             iterations += int(res.nfev)
         message = str(res.message)
         theta = best["theta"]
@@ -375,57 +392,6 @@ def optimize(build: Callable[[np.ndarray], Assembly], p0, lower, upper, target, 
     return OptimizeResult(p.copy(), sim, ph, shift, sim.apply(x), c, F, F0, float(np.sqrt((d**2).mean())),
                           float(d.max()), float(np.sqrt((d0**2).mean())), float(d0.max()), iterations,
                           prob.evaluations, time.perf_counter() - t_start, history, message)
-
-
-def _trf(prob, theta_start, D, zlo, zhi, base, best, scale_F, maxiter, stop, report):
-    """scipy least_squares (bounded trust region) on the scaled residuals of Eq. 2; ``stop()``
-    ends it (time limit or cancel), ``report()`` is called after each evaluation."""
-    from scipy.optimize import least_squares
-
-    norm = np.sqrt(prob.m * scale_F)  # residuals in units of the span, like F / span^2
-    cache = {}
-    last = {}
-
-    def evaluate(z):
-        key = z.tobytes()
-        if key not in cache:
-            th = theta_start + D * z
-            if "r" in last and stop():  # out of time: a zero Jacobian ends the trust-region run
-                return last["r"] / norm, np.zeros_like(last["J"])
-            try:
-                r, J = prob.residuals(th, base)
-                f = 0.5 * float(r @ r) / prob.m
-                if f < best["F"]:
-                    best["F"], best["theta"] = f, th.copy()
-                last["r"], last["J"] = r, J
-                report()
-                cache.clear()
-                cache[key] = (r / norm, J * D / norm)
-            except (AssemblyError, Infeasible, np.linalg.LinAlgError):
-                if "r" not in last:
-                    raise
-                # not assemblable: a residual far worse than the last one makes the trust region shrink
-                cache[key] = (last["r"] * 1e3 / norm, last["J"] * D / norm)
-        return cache[key]
-
-    eps = 1e-12 * np.maximum(1.0, np.abs(np.where(np.isfinite(zlo), zlo, 0.0)))
-    z0 = np.clip(np.zeros(len(D)), np.where(np.isfinite(zlo), zlo + eps, zlo), np.where(np.isfinite(zhi), zhi - eps, zhi))
-    return least_squares(lambda z: evaluate(z)[0], z0, jac=lambda z: evaluate(z)[1], bounds=(zlo, zhi),
-                         method="trf", x_scale=1.0, max_nfev=maxiter, ftol=1e-12, xtol=1e-12, gtol=1e-12)
-
-
-def _placement_scales(dim: int, span: float) -> np.ndarray:
-    if dim == 2:
-        return np.array([0.05, 0.05, 0.05 * span, 0.05 * span])
-    return np.array([0.05, 0.05, 0.05, 0.05] + [0.05 * span] * 3)
-
-
-def _placement_bounds(v: np.ndarray, dim: int):
-    """Placement variables are free except log(scale), kept within a factor 20 of its start."""
-    lo = np.full(len(v), -np.inf)
-    hi = np.full(len(v), np.inf)
-    lo[0], hi[0] = v[0] - np.log(20.0), v[0] + np.log(20.0)
-    return lo, hi
 
 
 # ----- query + optimize -----------------------------------------------------------------------------
@@ -466,12 +432,13 @@ class SynthesisResult:
     def best(self) -> Candidate:
         return self.candidates[0]
 
-    def assembly(self, k: int = 0, real_gears: bool = True) -> Assembly:
+    def assembly(self, k: int = 0, real_gears: bool = True, module: float | None = None) -> Assembly:
         """The placed assembly of candidate k (its marker ``P`` traces the fitted curve).
 
-        ``real_gears``: a geared type gets integer teeth on one module that meshes its drawn
-        distance, and an idler for a positive ratio (``gears.geared_types.real_gears``; the
-        motion is unchanged); where no idler fits, its gears stay the pitch circles of the type.
+        ``real_gears``: a geared type gets integer teeth on one module, ``module`` mm in the
+        world (default: the one that meshes its drawn distance), and an idler for a positive
+        ratio (``gears.geared_types.real_gears``; the motion is unchanged); where no idler
+        fits, its gears stay the pitch circles of the type.
         """
         from mechhw.design.gears.geared_types import real_gears as with_teeth
         from mechhw.errors import GearError
@@ -484,7 +451,7 @@ class SynthesisResult:
         asm = mt.build(p)
         if real_gears and mt.gear_ratio is not None:
             try:
-                asm = with_teeth(c.type, p).assembly
+                asm = with_teeth(c.type, p, None if module is None else module / sim.scale).assembly
             except GearError:
                 pass
         return place_assembly(asm, sim, shift)
@@ -496,6 +463,17 @@ def type_problem(type_name: str):
     the type's check as the feasibility test."""
     mt = mech.get(type_name)
     return mt.build_fn, mt.check, mt.lower, mt.upper
+
+
+def param_type(type_name: str):
+    """The library type as a ``types.ParamType`` (the fast path of :func:`optimize`), or None
+    for a type with a closed form only."""
+    from mechhw.design import types as ty
+
+    try:
+        return ty.builtin(type_name)
+    except KeyError:
+        return None
 
 
 def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bool = False, phases=None,
@@ -540,7 +518,7 @@ def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bo
         try:
             return optimize(build, p0, lo, hi, target, marker=mech.get(c.type).marker, timing=timing, phases=phases,
                             similarity=sim, feasible=feasible, maxiter=iters, outer=n_outer, time_limit=limit,
-                            method=method, progress=sub, cancel=cancel)
+                            method=method, progress=sub, cancel=cancel, param_type=param_type(c.type))
         except (AssemblyError, Infeasible) as e:
             c.error = str(e)
             return None
@@ -571,11 +549,15 @@ def synthesize(target, db=None, types=None, k: int = 5, gearbox=None, timing: bo
     return SynthesisResult(target, cands, tq, to)
 
 
-def timed_assembly(res: SynthesisResult, phases, k: int = 0, module: float | None = None):
+def timed_assembly(res: SynthesisResult, phases, k: int = 0, module: float | None = None,
+                   gear_module: float | None = None, recompute: bool = False):
     """Candidate k of an untimed synthesis plus the non-circular pair that gives the target's
     timing (``gears.timing``): returns (Assembly, TimingPair). phases (m,) rev: when each
-    target point should be reached. The placed assembly runs ``phase_shift`` ahead of the
-    optimized mechanism, so its correspondences are ``result.phases - phase_shift``."""
+    target point should be reached; ``module`` mm: the timing pair's teeth; ``gear_module``:
+    the mechanism's own gears (``SynthesisResult.assembly``). The placed assembly runs
+    ``phase_shift`` ahead of the optimized mechanism, so its correspondences are
+    ``result.phases - phase_shift``; with ``recompute`` (parameters changed since the fit)
+    they are found again on the simulated curve."""
     from mechhw.design.gears import timing as tm
     from mechhw.design.gears.noncircular import DEFAULT_MODULE
     from mechhw.design.solver import simulate
@@ -583,10 +565,10 @@ def timed_assembly(res: SynthesisResult, phases, k: int = 0, module: float | Non
     c = res.candidates[k]
     if c.result is None:
         raise Infeasible(f"{c.type}: not optimized ({c.error or 'no result'}), so it has no correspondence to time")
-    asm = res.assembly(k)
+    asm = res.assembly(k, module=gear_module)
     corr = c.result.phases - c.result.phase_shift
-    if not tm.is_monotone(corr, phases):  # the fit's closest points double back: pass them in order
-        corr = tm.monotone_correspondence(simulate(asm, steps=720).marker(mech.get(c.type).marker)[:, :res.target.shape[1]],
-                                          res.target, phases)
+    if recompute or not tm.is_monotone(corr, phases):  # the fit's closest points double back: pass them in order
+        curve = simulate(asm, steps=720).marker(mech.get(c.type).marker)[:, : res.target.shape[1]]
+        corr = tm.monotone_correspondence(curve, res.target, phases)
     tp = tm.fit_pair(tm.timing_profile(corr, phases), module or DEFAULT_MODULE)
     return tm.timed_assembly(asm, simulate(asm, steps=36), tp), tp

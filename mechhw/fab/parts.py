@@ -161,6 +161,7 @@ def build_parts(assembly: Assembly, layers: dict[str, int], profile: PrintProfil
     holes: dict[str, list[tuple[np.ndarray, float]]] = {c.name: [] for c in comps}  # (xy, radius)
     slots: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {c.name: [] for c in comps}
     pins: list[tuple[str, str, np.ndarray, str, str]] = []  # (label, carrier, xy in carrier, lower, upper)
+    refs: list[tuple[str, str]] = []  # the two point refs of each pin (coaxial pins are merged below)
     for k, conn in enumerate(assembly.connections):
         if not isinstance(conn, (Pin, PointOnLine)):
             continue
@@ -185,7 +186,9 @@ def build_parts(assembly: Assembly, layers: dict[str, int], profile: PrintProfil
             slots[b].append(_slot(assembly, conn, trajectory, label))
         lower, upper = (a, b) if layers[a] < layers[b] else (b, a)
         pins.append((label, a, pa, lower, upper))
+        refs.append((str(conn.a), str(conn.b) if isinstance(conn, Pin) else f"slot:{label}"))
 
+    pins = _merge_coaxial(pins, refs, layers)
     shafts = _shaft_axes(assembly, comps)
     for xy, members, _ in shafts:
         for n in members:
@@ -271,6 +274,40 @@ def build_parts(assembly: Assembly, layers: dict[str, int], profile: PrintProfil
     if dup:
         raise FabricationError(f"two parts would be named {dup[0]!r}")
     return PartSet(parts, layers, bottom, lt, profile, warnings)
+
+
+def _merge_coaxial(pins, refs, layers: dict[str, int]):
+    """One pin per group of pins sharing a point (three parts hinged at one point get one
+    pin through all three, from the lowest layer to the highest), labels joined by ``+``."""
+    parent = list(range(len(pins)))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    seen: dict[str, int] = {}
+    for i, pair in enumerate(refs):
+        for r in pair:
+            if r in seen:
+                parent[find(i)] = find(seen[r])
+            else:
+                seen[r] = i
+    groups: dict[int, list[int]] = {}
+    for i in range(len(pins)):
+        groups.setdefault(find(i), []).append(i)
+    out = []
+    for members in groups.values():
+        if len(members) == 1:
+            out.append(pins[members[0]])
+            continue
+        comps = {c for i in members for c in pins[i][3:]}
+        lower = min(comps, key=lambda c: layers[c])
+        upper = max(comps, key=lambda c: layers[c])
+        label, carrier, xy = "+".join(pins[i][0] for i in members), pins[members[0]][1], pins[members[0]][2]
+        out.append((label, carrier, xy, lower, upper))
+    return out
 
 
 def _world_to_local(comp, xy) -> np.ndarray:

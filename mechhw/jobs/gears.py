@@ -201,7 +201,11 @@ def flatten(design, device, rpm: float | None = None, distance: float | None = N
     available = float(limits.torque_at(rps))
     if res.peak_after > available:
         k = int(np.argmax(np.abs(res.torque_after)))
-        raise MotorTooWeak(float(F[k] % 1.0), res.peak_after, available)
+        e = MotorTooWeak(float(F[k] % 1.0), res.peak_after, available)
+        e.args = (f"{cfg.name} is too weak for {Path(design).name} at {rpm:g} rpm even through the flattening "
+                  f"pair: the peak torque {res.peak_before:.3g} N m falls to {res.peak_after:.3g} N m (at crank phase "
+                  f"{e.phase:.3f} rev), the motor gives {available:.3g} N m at that speed",)
+        raise e
     new = flatten_mod.insert_pair(asm, drv, motor, crank, res.profile)
     geo = pair.geometry()
     info = noncircular_info(pair, n, mm, geo, design)

@@ -19,7 +19,7 @@ import numpy as np
 from mechhw.design.assembly import Assembly
 from mechhw.errors import InputError
 
-__all__ = ["CharacterDrawing", "HardwareSession", "Layers", "empty_pairs", "layer_scene", "pair_distances",
+__all__ = ["gear_train", "scene_gears", "CharacterDrawing", "HardwareSession", "Layers", "empty_pairs", "layer_scene", "pair_distances",
            "save_metric_files", "train_pairs", "training_curves", "Proposal", "Scene", "character_drawing", "design_character",
            "device_files", "file_kind", "gallery", "load_design", "load_scene", "optimize_match", "profile_pair", "run",
            "save_design", "save_profile", "scene_from_assembly", "with_curve", "write_png"]
@@ -261,11 +261,22 @@ def optimize_match(match, target, time_limit: float = 5.0, maxiter: int = 60, ou
 @dataclasses.dataclass
 class Layers:
     """A layer per moving component of a scene: ``layer[comp index]``; the solver's Result;
-    the colliding pairs (E, 2) of component indices it separated."""
+    the colliding pairs (E, 2) of component indices it separated; the support plan (Sec. 6.3)
+    of the layered design: ``slice_z`` (nz,) mm of every wall slice, ``plan`` (greedy walls,
+    and per shaft the slices it can reach)."""
 
     layer: dict
     result: object  # layering.Result
     pairs: np.ndarray
+    slice_z: list = dataclasses.field(default_factory=list)
+    plan: object = None  # support.SupportPlan
+
+    def supports(self, walls) -> tuple[dict, list]:
+        """With the wall slices ``walls`` chosen: (shaft -> the chosen walls it reaches, the
+        shafts that reach none)."""
+        chosen = set(int(k) for k in walls)
+        on = {s: sorted(chosen & set(r)) for s, r in self.plan.reach.items()}
+        return {s: w for s, w in on.items() if w}, sorted(s for s, w in on.items() if not w)
 
     def summary(self) -> str:
         r = self.result
@@ -273,11 +284,13 @@ class Layers:
                 f"{len(self.pairs)} colliding pairs, {r.seconds * 1e3:.0f} ms")
 
 
-def layer_scene(scene: Scene, width: float = 6.0, clearance: float = 0.5, progress=None, cancel=None) -> Layers:
+def layer_scene(scene: Scene, width: float = 6.0, clearance: float = 0.5, thickness: float = 3.0,
+                voxel: float = 1.0, progress=None, cancel=None) -> Layers:
     """Collision sets of the scene's components over its cycle (links ``width`` mm wide,
-    ``clearance`` mm apart) and the fewest layers that separate them (paper Sec. 6.2;
-    needs the ``build`` extra: shapely, python-sat)."""
-    from mechhw.design import layering
+    ``clearance`` mm apart), the fewest layers that separate them (paper Sec. 6.2), and the
+    support walls of the layers stacked ``thickness`` mm each on ``voxel`` mm voxels
+    (Sec. 6.3; shapely and python-sat)."""
+    from mechhw.design import layering, support
     from mechhw.design.outlines import component_outlines
 
     outlines = component_outlines(scene.traj.model, width)
@@ -288,7 +301,13 @@ def layer_scene(scene: Scene, width: float = 6.0, clearance: float = 0.5, progre
         progress(0.6, f"{len(col.pairs())} colliding pairs: solving the layers")
     res = layering.solve(col.instance())
     comp = [int(c) for c in col.comp]
-    return Layers({c: int(v) for c, v in zip(comp, res.layers)}, res, np.array(comp, int)[col.pairs()].reshape(-1, 2))
+    if progress:
+        progress(0.8, f"{res.count} layers: support walls")
+    th = np.full(len(comp), float(thickness))
+    z, _ = layering.layer_z(res.layers, th)
+    grid, plan = support.design_supports(col, scene.traj, outlines, z, th, h=voxel)
+    return Layers({c: int(v) for c, v in zip(comp, res.layers)}, res, np.array(comp, int)[col.pairs()].reshape(-1, 2),
+                  [float(grid.slice_z(k)) for k in range(grid.shape[2])], plan)
 
 
 # ----- metric training (paper Sec. 5.2) ------------------------------------------------------------------
@@ -350,6 +369,49 @@ def profile_pair(alpha1, alpha2, distance: float = 60.0, n: int = 360):
     return pair, u, pair.pitch_curve(1, u), pair.pitch_curve(2, u)
 
 
+# ----- gear train (paper Sec. 6.1) ----------------------------------------------------------------------
+def scene_gears(scene: Scene) -> list[dict]:
+    """The gears of a scene (components with points ``O`` and ``pitch``): name, centre (3,) mm
+    in the world at phase 0, pitch radius mm, omega (Fraction, rev per input rev, read off
+    the simulated rotation over the cycle)."""
+    from fractions import Fraction
+
+    from mechhw.design.mechanisms import gear_radii
+    from mechhw.design.sweep import world_points
+
+    T = len(scene.phases)
+    comps = {c.name: c for c in scene.assembly.components}
+    out = []
+    for name, r in gear_radii(scene.assembly).items():
+        i = scene.comp_names.index(name)
+        centre = world_points(scene.traj.states[:1][None], [i], np.asarray(comps[name].points["O"], float)[None, None])
+        alpha = scene.traj.states[:, i, 5]
+        turns = (alpha[-1] - alpha[0]) / (2 * np.pi) * T / (T - 1)
+        out.append({"name": name, "center": centre.reshape(3), "radius": float(r),
+                    "omega": Fraction(float(turns)).limit_denominator(12)})
+    return out
+
+
+def gear_train(gears: list[dict], input_xy, pairs, module: float = 1.5, face_width: float = 5.0,
+               input_radius: float = 15.0) -> list[dict]:
+    """Connect gears pair by pair (paper Sec. 6.1, ``gears.train.GearTrain``): the scene's
+    ``gears`` (``scene_gears``) at their radii, an ``input`` gear at ``input_xy`` (2,) mm (one
+    revolution per input revolution, radius ``input_radius`` as a target) if given, then
+    ``connect(a, b)`` for each pair in order. Returns every gear with its teeth as
+    ``GearTrain.result`` dicts; GearTrainError names the pair and the binding constraint."""
+    from mechhw.design.gears.train import GearTrain
+
+    gt = GearTrain(module=module, face_width=face_width)
+    for g in gears:
+        gt.add_gear(g["name"], g["center"], g["omega"], radius=g["radius"])
+    if input_xy is not None:
+        z = float(gears[0]["center"][2]) if gears else 0.0
+        gt.add_gear("input", [float(input_xy[0]), float(input_xy[1]), z], 1, target_radius=input_radius)
+    for a, b in pairs:
+        gt.connect(a, b)
+    return gt.result()
+
+
 def save_profile(alpha1, alpha2, path) -> Path:
     """Write the timing profile samples as the phase-profile CSV the CLI reads."""
     from mechhw.files.atomic import write_text
@@ -384,17 +446,25 @@ class HardwareSession:
         self.driver = open_device(self.cfg, self.scene.traj, self.design)
         self.driver.enable()
 
-    def run(self, rpm: float, cycles: float, on_sample: Callable[[float, object], None] | None = None,
-            log=None) -> list:
-        """Turn the crank ``cycles`` revolutions at ``rpm`` (constant schedule with the device's
-        acceleration); ``on_sample(t, Telemetry)`` per sample. Returns the samples."""
-        from mechhw.errors import DeviceError
+    def schedule(self, rpm: float, cycles: float, kind: str = "constant", profile=None):
+        """The run's schedule (``jobs.drive.plan``): ``kind`` constant or timing (``profile``
+        (alpha1, alpha2) samples, rev) at ``rpm``, or torque-limited (fastest within the motor)."""
+        from mechhw.design.gears.noncircular import PhaseProfile
         from mechhw.jobs.drive import plan
+
+        prof = PhaseProfile(*profile) if profile is not None else None
+        return plan(self.scene.traj, self.cfg, kind, rpm, cycles, prof)
+
+    def run(self, rpm: float, cycles: float, on_sample: Callable[[float, object], None] | None = None,
+            log=None, kind: str = "constant", profile=None) -> list:
+        """Turn the crank ``cycles`` revolutions on the schedule :meth:`schedule` plans (with the
+        device's acceleration); ``on_sample(t, Telemetry)`` per sample. Returns the samples."""
+        from mechhw.errors import DeviceError
 
         if self.driver is None:
             raise DeviceError(self.cfg.name, "not connected")
-        schedule = plan(self.scene.traj, self.cfg, "constant", rpm, cycles)
-        return self.driver.run_schedule(schedule, log, on_sample=on_sample)
+        sched = self.schedule(rpm, cycles, kind, profile)
+        return self.driver.run_schedule(sched, log, on_sample=on_sample)
 
     def predicted_torque(self, crank_phase, velocity_rps, accel_rps2=0.0) -> np.ndarray:
         """The simulation's crank torque (N m) at measured crank phases (rev) and speeds (rev/s)."""

@@ -64,15 +64,40 @@ def result_json(res: SynthesisResult, target, db, total_seconds: float) -> dict:
     }
 
 
+def _snap(res: SynthesisResult, module: float, time_limit: float) -> dict | None:
+    """Snap the best geared result to teeth of ``module`` mm and re-optimize (its parameters and
+    errors are replaced); the gear_snap entry of result.json, None for an ungeared result."""
+    from mechhw.design.gears.geared_types import snap_cost
+    from mechhw.errors import GearError
+
+    c = res.best
+    if c.result is None or mech.get(c.type).gear_ratio is None:
+        return None
+    r = c.result
+    try:
+        sc = snap_cost(c.type, r.params, r.similarity, res.target, module, time_limit=0.5 * time_limit)
+    except GearError as e:
+        raise GearError(c.type, e.constraint, f"--module {module:g}: {e.message}") from None
+    r.params, r.rms, r.max_error = sc.params, sc.rms[2], sc.max_error[2]
+    return {"module_mm": module, "teeth": list(sc.teeth),
+            "rms_mm": dict(zip(("optimized", "snapped", "reoptimized"), sc.rms)),
+            "max_mm": dict(zip(("optimized", "snapped", "reoptimized"), sc.max_error))}
+
+
 def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=None, refine: int | None = None,
-                    time_limit: float = 8.0, method: str = "trf", timing: str = "pair"):
+                    time_limit: float = 8.0, method: str = "trf", timing: str = "pair", module: float | None = None):
     """Read the curve file ``path``, query + optimize, write assembly.toml, result.json and
     match.png into ``out`` (all or nothing). Returns (SynthesisResult, result dict, files).
 
     A timed curve (a ``phase`` column) with ``timing="pair"``: the mechanism is fitted untimed
     and a non-circular pair between a new input gear and its crank gives the timing (both in
     assembly.toml, the pair in result.json's ``timing_pair``); ``timing="linkage"``: the
-    linkage itself is fitted to the timing (Eq. 2 with timing, up to a common shift)."""
+    linkage itself is fitted to the timing (Eq. 2 with timing, up to a common shift).
+
+    ``module`` (mm): a geared result's gears get teeth of this module; a negative ratio's shaft
+    distance is snapped to one they mesh at and the rest re-optimized
+    (``gears.geared_types.snap_cost``), the curve error before and after in result.json's
+    ``gear_snap``."""
     from mechhw.design.solver import simulate
     from mechhw.files.assembly import dump_assembly
     from mechhw.render.synthesis import match_png
@@ -99,7 +124,10 @@ def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=N
     if not res.candidates:
         raise InputError(path, "", "no database mechanism fits" + (f" the gear box {gearbox[0]:g} x {gearbox[1]:g} mm"
                                                                    if gearbox else ""))
-    asm = res.assembly(0)
+    if module is not None and not (np.isfinite(module) and module > 0):
+        raise InputError("<command line>", "--module", f"must be > 0 mm, got {module!r}")
+    snap_info = _snap(res, module, time_limit) if module is not None else None
+    asm = res.assembly(0, module=module)
     asm.name = f"synthesized_{res.best.type}"
     written, pair_info = asm, None
     if by_pair:
@@ -107,12 +135,13 @@ def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=N
         from mechhw.errors import GearError
 
         try:
-            written, tp = timed_assembly(res, tgt.phases)
+            written, tp = timed_assembly(res, tgt.phases, gear_module=module, recompute=snap_info is not None)
         except GearError as e:  # no printable pair gives this timing: fit the linkage to it instead
             pair_info = {"error": str(e), "fallback": "linkage fitted to the timing"}
             res = synthesize(tgt.points, db, types=types, k=top, gearbox=gearbox, timing=True, phases=tgt.phases,
                              refine=refine, time_limit=time_limit, method=method)
-            asm = written = res.assembly(0)
+            snap_info = _snap(res, module, time_limit) if module is not None else None
+            asm = written = res.assembly(0, module=module)
             asm.name = f"synthesized_{res.best.type}"
         else:
             written.name = f"synthesized_{res.best.type}_timed"
@@ -127,6 +156,8 @@ def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=N
     info = result_json(res, tgt, db, total)
     if pair_info is not None:
         info["timing_pair"] = pair_info
+    if snap_info is not None:
+        info["gear_snap"] = snap_info
     try:
         tr = simulate(asm, np.zeros(1))
     except AssemblyError:  # the picture then shows the curves only

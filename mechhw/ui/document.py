@@ -2,7 +2,7 @@
 
 Edits: the sketched target curve (m, 2) mm, the picked actuation point ("comp.point"), the
 design itself (keeping an optimized mechanism or a designed character), a character's
-actuation curves, the timing profile samples (rev), the metric loop's labelled pairs.
+actuation curves, the timing profile samples (rev), the metric loop's labelled pairs, the support walls, the gear train's input and pairs.
 The current phase (rev) is view state, not an edit. Opening a file starts a fresh history.
 """
 
@@ -54,9 +54,12 @@ class Document(QObject):
     fileChanged = Signal()
     characterChanged = Signal()
     pairsChanged = Signal()
+    wallsChanged = Signal()
+    trainChanged = Signal()
 
     _SIGNALS = {"scene": "sceneChanged", "target": "targetChanged", "actuation": "actuationChanged",
-                "profile": "profileChanged", "character": "characterChanged", "pairs": "pairsChanged"}
+                "profile": "profileChanged", "character": "characterChanged", "pairs": "pairsChanged",
+                "walls": "wallsChanged", "train_input": "trainChanged", "gear_pairs": "trainChanged"}
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -69,6 +72,9 @@ class Document(QObject):
         self.profile = (DEFAULT_PROFILE[0].copy(), DEFAULT_PROFILE[1].copy())
         self.phase = 0.0
         self.pairs = jobs.empty_pairs()  # the metric training loop's labelled pairs
+        self.walls: tuple = ()  # chosen support wall slices of the layered design
+        self.train_input: tuple | None = None  # (x, y) mm of the gear train's input gear
+        self.gear_pairs: tuple = ()  # gear pairs connected in order ((a, b), ...)
 
     # ----- fields ---------------------------------------------------------------------------------------
     def _assign(self, field: str, value) -> None:
@@ -107,6 +113,7 @@ class Document(QObject):
         """Show ``scene`` as a freshly opened design (new history)."""
         self.undo.clear()
         self.scene, self.target, self.actuation, self.character = scene, None, None, None
+        self.train_input, self.gear_pairs = None, ()
         self.path = scene.source if scene is not None else None
         self.characterChanged.emit()
         self.sceneChanged.emit()
@@ -152,6 +159,25 @@ class Document(QObject):
         self.undo.push(_Set(self, "character", new, "actuation curve"))
         self.set_target(pts)
         self.undo.endMacro()
+
+    def set_train_input(self, xy) -> None:
+        """Place the gear train's input gear at xy (2,) mm."""
+        self.undo.push(_Set(self, "train_input", (float(xy[0]), float(xy[1])), "place the input gear"))
+
+    def connect_gears(self, a: str, b: str) -> None:
+        """Connect gear ``a`` to gear ``b`` (the next step of the gear train)."""
+        self.undo.push(_Set(self, "gear_pairs", self.gear_pairs + ((a, b),), f"connect {a} to {b}"))
+
+    def clear_train(self) -> None:
+        self.undo.push(_Set(self, "gear_pairs", (), "clear the gear train"))
+
+    def reset_walls(self, walls) -> None:
+        """The proposed walls of a new layering (a derived default, not an edit)."""
+        self._assign("walls", tuple(sorted(int(k) for k in walls)))
+
+    def set_walls(self, walls) -> None:
+        """The support wall slices chosen for the layered design."""
+        self.undo.push(_Set(self, "walls", tuple(sorted(int(k) for k in walls)), "choose support walls"))
 
     def set_pairs(self, pairs, text: str) -> None:
         """The labelled curve pairs of the metric training loop (a label added or dismissed)."""

@@ -5,6 +5,12 @@ add a sample, double-click a sample to remove it. Every change rebuilds the pair
 (``jobs.gui.profile_pair``, paper Sec. 4.3); the preview turns both pitch curves at the
 document's phase: gear 1 by +2 pi u about its axis, gear 2 by -2 pi f(u) about its own.
 A profile that does not increase is shown in red with the reason, and no pair is drawn.
+
+Gear train (Sec. 6.1, semi-automatic): place the input gear with a click in the view, then
+click two gears to connect them, one pair after the other (``jobs.gui.gear_train``); the
+train's pitch circles are drawn in the view, the idlers it added in orange. Each placement
+and connection is an undoable edit; a pair that cannot be connected names its binding
+constraint.
 """
 
 from __future__ import annotations
@@ -12,12 +18,15 @@ from __future__ import annotations
 import numpy as np
 from PySide6.QtCore import QPointF, Qt
 from PySide6.QtGui import QColor, QPainter, QPen, QPolygonF
-from PySide6.QtWidgets import QDoubleSpinBox, QFormLayout, QLabel, QVBoxLayout, QWidget
+from PySide6.QtWidgets import (QDoubleSpinBox, QFormLayout, QGroupBox, QHBoxLayout, QLabel, QPushButton, QVBoxLayout,
+                               QWidget)
 
 from mechhw.errors import MechhwError
 from mechhw.jobs import gui as jobs
 
 HIT_PX = 10.0
+GEAR_HIT_PX = 25.0  # a click this close to a gear's centre (or inside its pitch circle) picks it
+GIVEN, IDLER, INPUT = "#8c564b", "#ff7f0e", "#1f77b4"
 
 
 class ProfileEditor(QWidget):
@@ -157,11 +166,14 @@ class PairView(QWidget):
 
 
 class GearsPanel(QWidget):
-    """Timing profile editor, centre distance, the pair it makes and its analysis."""
+    """Timing profile editor, centre distance, the pair it makes and its analysis; the gear train."""
 
-    def __init__(self, document, parent=None):
+    def __init__(self, document, view=None, parent=None):
         super().__init__(parent)
-        self.doc = document
+        self.doc, self.view = document, view
+        self.train: list[dict] = []  # GearTrain.result() of the document's pairs
+        self._picking: list[str] | None = None  # gears clicked so far while connecting
+        self._placing = False
         self.editor = ProfileEditor(document)
         self.pair_view = PairView(document)
         self.distance = QDoubleSpinBox()
@@ -178,9 +190,30 @@ class GearsPanel(QWidget):
         lay.addLayout(form)
         lay.addWidget(self.pair_view, 1)
         lay.addWidget(self.info)
+        self.place_btn = QPushButton("Place input gear")
+        self.connect_btn = QPushButton("Connect two gears")
+        self.clear_btn = QPushButton("Clear train")
+        self.train_info = QLabel("")
+        self.train_info.setWordWrap(True)
+        box = QGroupBox("Gear train to the input (Sec. 6.1)")
+        bl = QVBoxLayout(box)
+        row = QHBoxLayout()
+        for b in (self.place_btn, self.connect_btn, self.clear_btn):
+            row.addWidget(b)
+        bl.addLayout(row)
+        bl.addWidget(self.train_info)
+        lay.addWidget(box)
         document.profileChanged.connect(self.rebuild)
         self.distance.valueChanged.connect(self.rebuild)
+        self.place_btn.clicked.connect(self.place_input)
+        self.connect_btn.clicked.connect(self.start_connect)
+        self.clear_btn.clicked.connect(self.doc.clear_train)
+        document.trainChanged.connect(self.rebuild_train)
+        document.sceneChanged.connect(self.rebuild_train)
+        if view is not None:
+            view.clicked.connect(self._on_click)
         self.rebuild()
+        self.rebuild_train()
 
     def rebuild(self) -> None:
         """Rebuild the pair from the document's profile (the reason shown if it cannot be made)."""
@@ -199,3 +232,78 @@ class GearsPanel(QWidget):
                               f"{r2.min():.1f}..{r2.max():.1f} mm; arc length {pair.arc_length():.1f} mm")
         self.editor.update()
         self.pair_view.update()
+
+    # ----- gear train ----------------------------------------------------------------------------------------
+    def place_input(self) -> None:
+        if self.view is not None and self.doc.scene is not None:
+            self._placing, self._picking = True, None
+            self.view.set_mode("point")
+            self.train_info.setText("Click where the input gear's axis goes.")
+
+    def start_connect(self) -> None:
+        if self.view is not None and self.doc.scene is not None:
+            self._placing, self._picking = False, []
+            self.view.set_mode("point")
+            self.train_info.setText("Click the first gear.")
+
+    def gear_at(self, xy) -> str | None:
+        """The gear (scene gear, input or a train gear) whose centre is nearest the world point
+        xy (2,) mm, if the click is within its pitch circle or GEAR_HIT_PX of its centre."""
+        best, name = np.inf, None
+        for centre, radius, _, n in self._circles():
+            d = float(np.hypot(*(np.asarray(centre[:2]) - xy)))
+            if (d <= radius or d * self.view.scale <= GEAR_HIT_PX) and d < best:
+                best, name = d, n
+        return name
+
+    def _on_click(self, xy) -> None:
+        if self._placing:
+            self._placing = False
+            self.doc.set_train_input(xy)
+        elif self._picking is not None:
+            name = self.gear_at(np.asarray(xy, float))
+            if name is None:
+                self.train_info.setText("No gear there; click Connect again.")
+                self._picking = None
+                return
+            self._picking.append(name)
+            if len(self._picking) == 2:
+                a, b = self._picking
+                self._picking = None
+                if a != b:
+                    self.doc.connect_gears(a, b)
+            else:
+                self.view.set_mode("point")
+                self.train_info.setText(f"{name}: now click the gear to connect it to.")
+
+    def _circles(self) -> list:
+        """(centre, radius, colour, name) of every gear to draw: the train's, else the scene's."""
+        if self.train:
+            return [(np.asarray(g["center"][:2]), g["radius"], IDLER if g["role"] == "idler" else
+                     (INPUT if g["name"] == "input" else GIVEN), g["name"]) for g in self.train]
+        out = [(g["center"][:2], g["radius"], GIVEN, g["name"]) for g in self._scene_gears]
+        if self.doc.train_input is not None:
+            out.append((np.asarray(self.doc.train_input), 15.0, INPUT, "input"))
+        return out
+
+    def rebuild_train(self) -> None:
+        """Re-solve the train from the document's input and pairs (GearTrainError shown)."""
+        s = self.doc.scene
+        self._scene_gears = jobs.scene_gears(s) if s is not None else []
+        self.train = []
+        msg = ""
+        if s is not None and (self.doc.gear_pairs or self.doc.train_input is not None):
+            try:
+                self.train = jobs.gear_train(self._scene_gears, self.doc.train_input, self.doc.gear_pairs)
+            except (MechhwError, ValueError) as e:
+                msg = f"<span style='color:#d62728'>{e}</span>"
+        if self.train and not any(g["name"] == "input" for g in self.train) and self.doc.train_input is not None:
+            self.train.append({"name": "input", "center": [*self.doc.train_input, 0.0], "radius": 15.0,
+                               "role": "given", "teeth": None, "meshes_with": []})
+        names = ", ".join(f"{g['name']} (omega {g['omega']})" for g in self._scene_gears) or "none"
+        steps = "; ".join(f"{a} -> {b}" for a, b in self.doc.gear_pairs)
+        idlers = [g["name"] for g in self.train if g["role"] == "idler"]
+        self.train_info.setText(msg or f"gears: {names}" + (f"<br>connected: {steps}; {len(idlers)} idler(s) added"
+                                                            if steps else ""))
+        if self.view is not None:
+            self.view.set_gears(self._circles() if s is not None else [])

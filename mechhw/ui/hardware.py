@@ -1,5 +1,8 @@
 """Hardware panel: connect a device, turn the crank, watch the design follow the measured phase.
 
+The run's schedule is that of ``mechhw drive``: constant speed, the Gears tab's timing
+profile, or torque-limited.
+
 The device files are those of ``configs/devices/`` (the simulated servo first). Connecting
 and running happen on worker threads; every telemetry sample moves the view to the
 **measured** crank phase and adds the measured torque to the plot, over the torque the
@@ -105,6 +108,10 @@ class HardwarePanel(QWidget):
         self.rpm.setRange(0.5, 120.0)
         self.rpm.setValue(20.0)
         self.rpm.setSuffix(" rpm")
+        self.kind = QComboBox()
+        self.kind.addItems(["constant", "timing", "torque-limited"])
+        self.kind.setToolTip("timing: the crank follows the Gears tab's timing profile; "
+                             "torque-limited: the fastest the motor can within its torque-speed line")
         self.cycles = QDoubleSpinBox()
         self.cycles.setRange(0.1, 1000.0)
         self.cycles.setValue(2.0)
@@ -125,6 +132,7 @@ class HardwarePanel(QWidget):
         form = QFormLayout()
         form.addRow("Device", self.device)
         form.addRow("Crank speed", self.rpm)
+        form.addRow("Schedule", self.kind)
         form.addRow("Turn", self.cycles)
         row1 = QHBoxLayout()
         row1.addWidget(self.connect_btn)
@@ -206,6 +214,8 @@ class HardwarePanel(QWidget):
         if self.running or self.session is None:
             return
         s, rpm, cycles = self.session, float(self.rpm.value()), float(self.cycles.value())
+        kind = self.kind.currentText()
+        profile = self.doc.profile if kind == "timing" else None
         self.error.setText("")
         self.samples = []
         self.plot.clear()
@@ -219,9 +229,9 @@ class HardwarePanel(QWidget):
                 emit(float(t), float(tel.phase), float(tel.velocity_rps),
                      float("nan") if tel.torque_Nm is None else float(tel.torque_Nm))
 
-            return s.run(rpm, cycles, on_sample)
+            return s.run(rpm, cycles, on_sample, kind=kind, profile=profile)
 
-        self.live.setText(f"turning {cycles:g} rev at {rpm:g} rpm ...")
+        self.live.setText(f"turning {cycles:g} rev, {kind} schedule at {rpm:g} rpm ...")
         self.driving.emit(True)
         self._start(Worker(turn), self._on_run_done)
 

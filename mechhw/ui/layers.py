@@ -1,13 +1,17 @@
-"""Layers panel: run the collision-free layering of the design (paper Sec. 6.2) and show it.
+"""Layers panel: layering of the design (paper Sec. 6.2) and its support walls (Sec. 6.3).
 
 The layering (``jobs.gui.layer_scene``: collision sets over the cycle, then the fewest
-layers and least pin length by SAT / MaxSAT) runs on a worker; the view then colours every
-component by its layer and the list names the components of each layer. The result is
-derived from the design, not an edit: a new design clears it.
+layers and least pin length by SAT / MaxSAT, then the voxel grid of the stacked layers and
+the slices each ground shaft can reach) runs on a worker; the view then colours every
+component by its layer and the list names the components of each layer. The wall slices
+start as the greedy proposal; ticking or unticking one is an undoable edit, and the panel
+shows which shafts a chosen wall supports and which are still unsupported. The layering
+itself is derived from the design: a new design clears it.
 """
 
 from __future__ import annotations
 
+from PySide6.QtCore import Qt
 from PySide6.QtGui import QColor
 from PySide6.QtWidgets import (QCheckBox, QDoubleSpinBox, QFormLayout, QLabel, QListWidget, QListWidgetItem, QPushButton,
                                QVBoxLayout, QWidget)
@@ -40,6 +44,9 @@ class LayersPanel(QWidget):
         self.status = QLabel("")
         self.status.setWordWrap(True)
         self.list = QListWidget()
+        self.walls = QListWidget()
+        self.shafts = QLabel("")
+        self.shafts.setWordWrap(True)
         form = QFormLayout()
         form.addRow("Link width", self.link_width)
         form.addRow("Clearance", self.clearance)
@@ -49,9 +56,14 @@ class LayersPanel(QWidget):
         lay.addWidget(self.show_box)
         lay.addWidget(self.status)
         lay.addWidget(self.list, 1)
+        lay.addWidget(QLabel("Support walls (free slices; tick to use one):"))
+        lay.addWidget(self.walls, 1)
+        lay.addWidget(self.shafts)
         self.run_btn.clicked.connect(self.run)
         self.show_box.toggled.connect(self._apply)
         self.doc.sceneChanged.connect(self._on_scene)
+        self.doc.wallsChanged.connect(self._show_walls)
+        self.walls.itemChanged.connect(self._on_wall_ticked)
         self._on_scene()
 
     @property
@@ -61,6 +73,8 @@ class LayersPanel(QWidget):
     def _on_scene(self) -> None:
         self.layers = None
         self.list.clear()
+        self.walls.clear()
+        self.shafts.setText("")
         self.status.setText("" if self.doc.scene is not None else "Open or design an assembly first.")
         self.run_btn.setEnabled(self.doc.scene is not None and not self.running)
         self._apply()
@@ -94,7 +108,37 @@ class LayersPanel(QWidget):
             item = QListWidgetItem(f"layer {k}: {', '.join(names)}")
             item.setForeground(QColor(LAYER_COLOURS[k % len(LAYER_COLOURS)]))
             self.list.addItem(item)
+        self.walls.blockSignals(True)
+        self.walls.clear()
+        for k, z in enumerate(layers.slice_z):
+            n = sum(k in r for r in layers.plan.reach.values())
+            item = QListWidgetItem(f"slice {k}: z {z:.1f} mm, reached by {n} shaft(s)")
+            item.setFlags(item.flags() | Qt.ItemIsUserCheckable)
+            item.setCheckState(Qt.Unchecked)
+            self.walls.addItem(item)
+        self.walls.blockSignals(False)
+        self.doc.reset_walls(layers.plan.walls)
+        self._show_walls()
         self._apply()
+
+    def _on_wall_ticked(self, item) -> None:
+        ticked = [k for k in range(self.walls.count()) if self.walls.item(k).checkState() == Qt.Checked]
+        if tuple(ticked) != tuple(self.doc.walls):
+            self.doc.set_walls(ticked)
+
+    def _show_walls(self) -> None:
+        """Tick the document's walls; list the shafts they support and those left over."""
+        if self.layers is None:
+            return
+        self.walls.blockSignals(True)
+        for k in range(self.walls.count()):
+            self.walls.item(k).setCheckState(Qt.Checked if k in self.doc.walls else Qt.Unchecked)
+        self.walls.blockSignals(False)
+        on, off = self.layers.supports(self.doc.walls)
+        text = "; ".join(f"{s} on slice {', '.join(map(str, w))}" for s, w in on.items()) or "none"
+        miss = ", ".join(off)
+        self.shafts.setText(f"supported: {text}" + (f"<br><span style='color:#c0392b'>unsupported: {miss}</span>"
+                                                     if off else "<br>every shaft is supported"))
 
     def _on_failed(self, msg: str) -> None:
         self.status.setText(f"<span style='color:#c0392b'>Failed: {msg}</span>")

@@ -68,6 +68,8 @@ class SketchPanel(QWidget):
         self.pick_btn = QPushButton("Pick actuation point")
         self.sketch_btn = QPushButton("Sketch curve")
         self.clear_btn = QPushButton("Clear sketch")
+        self.path_btn = QPushButton("Use its path as the target")
+        self.path_btn.setToolTip("the picked point's current path becomes the target: other mechanisms for the same motion")
         self.find_btn = QPushButton("Find matches")
         self.design_btn = QPushButton("Design character")
         self.gallery = QListWidget()
@@ -102,6 +104,7 @@ class SketchPanel(QWidget):
         row3.addWidget(self.revert_btn)
         lay = QVBoxLayout(self)
         lay.addLayout(row1)
+        lay.addWidget(self.path_btn)
         lay.addWidget(self.find_btn)
         lay.addWidget(self.design_btn)
         lay.addWidget(QLabel("Gallery: best database matches, one per mechanism type"))
@@ -114,7 +117,8 @@ class SketchPanel(QWidget):
 
         self.pick_btn.clicked.connect(lambda: self.view.set_mode("pick"))
         self.sketch_btn.clicked.connect(lambda: self.view.set_mode("sketch"))
-        self.clear_btn.clicked.connect(lambda: self.doc.set_target(None))
+        self.clear_btn.clicked.connect(self._clear)
+        self.path_btn.clicked.connect(self.use_path)
         self.find_btn.clicked.connect(self.find_matches)
         self.design_btn.clicked.connect(self.design_character)
         self.optimize_btn.clicked.connect(self.optimize)
@@ -138,6 +142,8 @@ class SketchPanel(QWidget):
     def _update_buttons(self) -> None:
         has_target = self.doc.target is not None
         self.find_btn.setEnabled(has_target and not self.running)
+        s = self.doc.scene
+        self.path_btn.setEnabled(s is not None and self.doc.actuation in s.point_names)
         self.optimize_btn.setEnabled(has_target and self.gallery.currentRow() >= 0 and not self.running)
         self.cancel_btn.setEnabled(self.running and self._cancellable)
         self.design_btn.setEnabled(self.doc.character is not None and self.doc.scene is None and not self.running)
@@ -152,6 +158,16 @@ class SketchPanel(QWidget):
         if self.proposal is not None:
             ov.append((f"optimized: {self.proposal.type}", self.proposal.curve, RESULT_COLOUR))
         self.view.set_overlays(ov)
+
+    def _clear(self) -> None:
+        self.doc.set_target(None)
+
+    def use_path(self) -> None:
+        """The picked point's path over the cycle (72 samples) becomes the sketch target."""
+        s = self.doc.scene
+        if s is not None and self.doc.actuation in s.point_names:
+            path = s.trace(self.doc.actuation)
+            self.doc.set_target(path[:: max(1, len(path) // 72)])
 
     def _on_sketched(self, pts) -> None:
         d = self.doc.drawing
@@ -174,6 +190,7 @@ class SketchPanel(QWidget):
 
     def _on_actuation(self) -> None:
         self.view.set_actuation(self.doc.actuation)
+        self._update_buttons()
         if self.doc.actuation and self.doc.scene is None:
             self.status.setText(f"{self.doc.actuation} picked: sketch to replace its actuation curve.")
         elif self.doc.actuation:

@@ -25,6 +25,7 @@ class MotionView(QWidget):
     """Draws a ``jobs.gui.Scene`` at a phase, plus a sketch, overlays and a picked point."""
 
     picked = Signal(str)  # "comp.point"
+    clicked = Signal(object)  # (2,) mm, in "point" mode
     sketched = Signal(object)  # (m, 2) mm
     viewChanged = Signal()
 
@@ -36,6 +37,7 @@ class MotionView(QWidget):
         self.scene = None
         self.character = None  # jobs.gui.CharacterDrawing, drawn while there is no scene
         self.layer_colours: dict | None = None  # component index -> colour (layering result)
+        self.gears: list = []  # (centre (2,) mm, radius mm, colour, name): a gear train drawn as circles
         self.phase = 0.0
         self.target: np.ndarray | None = None
         self.actuation: str | None = None
@@ -66,6 +68,9 @@ class MotionView(QWidget):
             boxes.append(self.scene.bounds())
         elif self.character is not None:
             boxes.append(self.character.bounds())
+        for centre, radius, _, _ in self.gears:
+            c = np.asarray(centre, float)[:2]
+            boxes.append(np.concatenate([c - radius, c + radius]))
         for pts in [self.target] + [o[1] for o in self.overlays]:
             if pts is not None and len(pts):
                 boxes.append(np.concatenate([np.min(pts, 0), np.max(pts, 0)]))
@@ -92,6 +97,11 @@ class MotionView(QWidget):
             self.fit()
         self.update()
 
+    def set_gears(self, gears) -> None:
+        """Draw gears as pitch circles: [(centre (2,) mm, radius mm, colour, name)]."""
+        self.gears = list(gears)
+        self.update()
+
     def set_layers(self, colours: dict | None) -> None:
         """Colour components by layer ({component index: colour}); None: default colours."""
         self.layer_colours = colours
@@ -114,7 +124,7 @@ class MotionView(QWidget):
         self.update()
 
     def set_mode(self, mode: str) -> None:
-        if mode not in ("view", "pick", "sketch"):
+        if mode not in ("view", "pick", "sketch", "point"):
             raise ValueError(f"unknown mode {mode!r}")
         self.mode = mode
         self.setCursor(Qt.CrossCursor if mode != "view" else Qt.OpenHandCursor)
@@ -139,6 +149,9 @@ class MotionView(QWidget):
             if name is not None:
                 self.set_mode("view")
                 self.picked.emit(name)
+        elif ev.button() == Qt.LeftButton and self.mode == "point":
+            self.set_mode("view")
+            self.clicked.emit(self.to_world((p.x(), p.y())))
         elif ev.button() == Qt.LeftButton and self.mode == "sketch":
             self._stroke = [self.to_world((p.x(), p.y()))]
 
@@ -255,6 +268,13 @@ class MotionView(QWidget):
                 p.drawEllipse(QPointF(q[0], q[1]), 9, 9)
         if s is None and self.character is not None:
             self._paint_character(p)
+        for centre, radius, colour, name in self.gears:
+            q = self.to_screen(np.asarray(centre, float)[None])[0]
+            p.setBrush(Qt.NoBrush)
+            p.setPen(QPen(QColor(colour), 2, Qt.DashLine))
+            p.drawEllipse(QPointF(q[0], q[1]), radius * self.scale, radius * self.scale)
+            p.setPen(QColor(colour))
+            p.drawText(QPointF(q[0] + 4, q[1] - 4), name)
         for label, pts, colour in self.overlays:
             p.setPen(QPen(QColor(colour), 2.2))
             p.setBrush(Qt.NoBrush)
@@ -308,9 +328,12 @@ class MotionView(QWidget):
         if self.target is not None:
             rows.append(("#ff7f0e", "sketched target"))
         rows += [(c, label) for label, _, c in self.overlays]
+        if self.gears:
+            rows.append(("#8c564b", f"gear train: {len(self.gears)} gears (pitch circles)"))
         if self.mode != "view":
             rows.append(("#000000", {"pick": "click a point on a moving body",
-                                     "sketch": "drag to sketch the curve"}[self.mode]))
+                                     "sketch": "drag to sketch the curve",
+                                     "point": "click a position"}[self.mode]))
         y = 18
         for colour, text in rows:
             p.setPen(QPen(QColor(colour), 3))

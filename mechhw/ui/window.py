@@ -69,7 +69,7 @@ class MainWindow(QMainWindow):
 
         self.sketch = SketchPanel(self.document, self.view)
         self.hardware = HardwarePanel(self.document, devices=devices)
-        self.gears = GearsPanel(self.document)
+        self.gears = GearsPanel(self.document, self.view)
         self.layers = LayersPanel(self.document, self.view)
         self.metric_panel = MetricPanel(self.document)
         self.tabs = QTabWidget()

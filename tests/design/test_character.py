@@ -30,7 +30,7 @@ from mechhw.errors import InputError
 ROOT = Path(__file__).resolve().parents[2]
 CHARACTERS = ROOT / "configs" / "characters"
 BUNDLED = ("pushing_man", "ema_walk", "froggy")
-TEST_TIME_LIMIT = 1.5  # s per curve: a small synthesis budget; the stated errors below hold with it
+TEST_TIME_LIMIT = 600.0  # s per curve: never reached, so the iteration caps decide and the results repeat
 
 
 # ----- model -----------------------------------------------------------------------------------------
@@ -272,3 +272,22 @@ def test_markers_trace_their_targets(designed):
         assert len(info["curves"]) >= 5
     if name == "pushing_man":
         assert len(info["curves"]) == 3
+
+
+def test_mesh_part_gives_its_outline_and_thickness(tmp_path):
+    import trimesh
+
+    from mechhw.files.character import load_character
+
+    text = (ROOT / "tests" / "test_cli_design.py").read_text()
+    leg = text.split('LEG = """', 1)[1].split('"""', 1)[0]
+    trimesh.creation.box(extents=(20.0, 12.0, 6.0)).apply_translation((0.0, 4.0, 3.0)).export(tmp_path / "body.stl")
+    leg = leg.replace('outline = [[-18, -6], [18, -6], [18, 14], [-18, 14]]', 'mesh = "body.stl"', 1)
+    (tmp_path / "leg.toml").write_text(leg)
+    ch = load_character(tmp_path / "leg.toml")
+    body = ch.part("body")
+    assert body.thickness == pytest.approx(6.0)
+    lo, hi = body.outline.min(0), body.outline.max(0)
+    assert lo == pytest.approx([-10, -2]) and hi == pytest.approx([10, 10])
+    mass, com, _ = body.mass_properties()
+    assert mass == pytest.approx(1.24e-6 * 20 * 12 * 6) and com == pytest.approx([0, 4])

@@ -9,7 +9,7 @@ from mechhw.design.assembly import Component, Pin, PointRef
 from mechhw.design.model import compile_assembly
 from mechhw.design.plan import PlanResult, PlanRunner, build_plan
 from mechhw.design.solver import simulate, solve
-from mechhw.errors import AssemblyError, OverConstrained
+from mechhw.errors import OverConstrained
 from tests.design.linkages import circle_intersection, fourbar, fourbar_closed_form
 
 
@@ -71,7 +71,6 @@ def test_a_redundant_pin_the_plan_did_not_use_is_still_checked():
     asm.connections.append(Pin(PointRef("coupler", "P"), PointRef("ground", "Q")))
     res = solve(compile_assembly(asm), np.arange(36) / 36, check_rank=False)
     assert not res.ok[0]
-    assert isinstance(res.failures[0], (OverConstrained, AssemblyError))
     assert isinstance(res.failures[0], OverConstrained)
 
 

@@ -163,3 +163,46 @@ def test_3d_target_with_tilt_parameters_converges():
     assert r.max_error < 1e-3 * span
     np.testing.assert_allclose(r.params, p_true, atol=1e-2)
     assert time.perf_counter() - t < 60
+
+
+@pytest.mark.parametrize("name", ["geared_fivebar_r-1", "geared_slider_r2", "jansen"])
+def test_type_sensitivities_match_resolves_of_built_assemblies(name):
+    """The fast path (parameter matrix + closed-form plan + IFT) against central differences of
+    full re-solves of ``build(p)`` assemblies (Newton and plan through the Assembly path), and
+    the marker velocity against differences in phase of the closed-form trace."""
+    from mechhw.design import types as ty
+    from mechhw.design.sensitivity import finite_difference_markers, type_sensitivities
+
+    mt = M.get(name)
+    p = mt.default if name == "jansen" else mt.sample(np.random.default_rng(5), 1)[0]
+    ph = np.arange(24) / 24 + 0.013
+    s = type_sensitivities(ty.builtin(name), p, ph, velocity=True)
+    np.testing.assert_allclose(s.markers[:, 0], mt.trace(p, ph), atol=1e-9)
+    fd = finite_difference_markers(mt.build_fn, p, ph, rel_step=1e-5)
+    scale = np.abs(fd).max()
+    assert scale > 0.1
+    np.testing.assert_allclose(s.dmarkers_dp, fd, atol=2e-6 * scale)
+    h = 1e-6
+    v = (mt.trace(p, ph + h) - mt.trace(p, ph - h)) / (2 * h)
+    np.testing.assert_allclose(s.dmarkers_dt[:, 0], v, atol=1e-5 * np.abs(v).max())
+
+
+def test_fast_path_and_assembly_path_give_the_same_objective_and_gradient():
+    mt = M.get("geared_fivebar_r2")
+    p = mt.sample(np.random.default_rng(8), 1)[0]
+    target = mt.trace(p * 1.02, np.arange(20) / 20)[:, :2] + 1.0
+    prob = S._Problem(mt.build_fn, target, "P", False, None, mt.nparams, P.Similarity.identity(2), 1e-6, "phases")
+    theta = np.concatenate([p, np.arange(20) / 20 + 0.01])
+    r0, J0 = prob.residuals(theta)
+    prob.param_type = S.param_type(mt.name)
+    r1, J1 = prob.residuals(theta)
+    np.testing.assert_allclose(r1, r0, atol=1e-9)
+    np.testing.assert_allclose(J1, J0, atol=1e-5 * np.abs(J0).max())
+
+
+def test_single_thread_blas_restores_the_thread_counts():
+    setters = F._openblas_setters()
+    before = [get() for _, get in setters]
+    with F.single_thread_blas():
+        assert all(get() == 1 for _, get in setters)
+    assert [get() for _, get in setters] == before

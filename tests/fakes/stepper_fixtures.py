@@ -93,5 +93,8 @@ def sim():
 def raw(sim):
     c = RawClient(sim.port)
     c.ok(P.req_connect(0x42))
+    # host silence trips the firmware watchdog; on a loaded machine the gaps between a test's
+    # requests grow, so the watchdog does too (the watchdog test sets its own)
+    c.ok(P.req_set_watchdog(min(P.WATCHDOG_MAX_MS, int(P.WATCHDOG_DEFAULT_MS * load_factor()))))
     yield c
     c.close()

@@ -184,8 +184,7 @@ def test_emergency_stop_halts_at_once_and_disables(raw, sim):
 
 @pytest.mark.parametrize("timeout_ms", [500, 200])
 def test_watchdog_stops_the_motor_when_the_host_falls_silent(raw, sim, timeout_ms):
-    if timeout_ms != P.WATCHDOG_DEFAULT_MS:
-        raw.ok(P.req_set_watchdog(timeout_ms))
+    raw.ok(P.req_set_watchdog(timeout_ms))  # the fixture's may be longer on a loaded machine
     raw.ok(P.req_enable(True))
     raw.ok(P.req_queue_step(P.DIR_POSITIVE, 1600, 60000, 0))  # 6 s of motion at 10 kHz
     time.sleep(0.1)

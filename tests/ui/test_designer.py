@@ -158,8 +158,14 @@ def test_pick_sketch_gallery_optimize_keep_undo(win, qtbot):
     win.undo_action.trigger()  # keep
     win.undo_action.trigger()  # sketch
     assert win.document.target is None and v.target is None
+    # the picked point's own path as the target: the four-bar's coupler point P
+    panel.path_btn.click()
+    P_path = mechhw.simulate(mechhw.load_assembly(FOURBAR), steps=360).marker("P")[::5, :2]
+    assert np.allclose(win.document.target, P_path, atol=1e-9)
+    qtbot.waitUntil(lambda: not panel.running, timeout=30000)
+    win.undo_action.trigger()  # the path target
     win.undo_action.trigger()  # pick
-    assert win.document.actuation is None
+    assert win.document.actuation is None and win.document.target is None
 
 
 def test_cancel_stops_the_optimization(win, qtbot):
@@ -366,3 +372,85 @@ def jobs_distances(metric, pairs):
     from mechhw.design.metric import pair_terms
 
     return np.sqrt(pair_terms(pairs, metric.n_samples) @ metric.weights)
+
+
+def test_hardware_timing_schedule_follows_the_profile(win, qtbot):
+    assert win.open_file(FOURBAR)
+    hw = win.hardware
+    win.document.set_profile([0.25, 0.5, 0.75], [0.15, 0.5, 0.85])
+    hw.connect_device()
+    qtbot.waitUntil(lambda: hw.session is not None or bool(hw.error.text()), timeout=20000)
+    assert hw.session is not None, hw.error.text()
+    # the planned crank phase is f(u) of the input phase u (closed form from the samples'
+    # spline is the profile itself: check it at the samples, where f is given)
+    sched = hw.session.schedule(30.0, 1.0, "timing", win.document.profile)
+    base = hw.session.schedule(30.0, 1.0, "constant")
+    assert np.allclose(sched.time_s, base.time_s)
+    for a, b in zip(*win.document.profile):
+        k = np.argmin(np.abs(base.phase - a))
+        assert np.interp(base.phase[k], base.phase, sched.phase) == pytest.approx(b, abs=2e-3)
+    hw.kind.setCurrentText("timing")
+    hw.cycles.setValue(0.3)
+    hw.run()
+    qtbot.waitUntil(lambda: not hw.running, timeout=20000)
+    assert not hw.error.text(), hw.error.text()
+    end = hw.session.schedule(30.0, 0.3, "timing", win.document.profile).phase[-1]
+    assert 0.15 < end < 0.25  # f(0.3) lies between the samples f(0.25) = 0.15 and f(0.5) = 0.5, near 0.2
+    assert hw.samples[-1][1] == pytest.approx(end, abs=0.02)  # the motor ended where the timing puts it
+
+
+def test_support_walls_choice_and_unsupported_shafts(win, qtbot):
+    pytest.importorskip("shapely")
+    assert win.open_file(FOURBAR)
+    panel = win.layers
+    panel.run()
+    qtbot.waitUntil(lambda: panel.layers is not None or "Failed" in panel.status.text(), timeout=20000)
+    L = panel.layers
+    reach = L.plan.reach
+    assert set(reach) and panel.walls.count() == len(L.slice_z)
+    assert list(win.document.walls) == L.plan.walls
+    # untick every wall: every shaft is unsupported; tick one slice: exactly the shafts whose
+    # reachable slices contain it are supported (brute force over the reach table)
+    for k in list(win.document.walls):
+        panel.walls.item(k).setCheckState(Qt.Unchecked)
+    assert win.document.walls == () and "unsupported" in panel.shafts.text()
+    k = max(range(len(L.slice_z)), key=lambda s: sum(s in r for r in reach.values()))
+    panel.walls.item(k).setCheckState(Qt.Checked)
+    on, off = L.supports([k])
+    assert set(on) == {s for s, r in reach.items() if k in r} and set(off) == set(reach) - set(on)
+    for s in off:
+        assert s in panel.shafts.text().split("unsupported:")[1]
+    win.undo_action.trigger()
+    assert win.document.walls == ()
+    assert panel.walls.item(k).checkState() == Qt.Unchecked
+
+
+def test_gear_train_by_clicks(win, qtbot):
+    from fractions import Fraction
+
+    assert win.open_file(ROOT / "configs" / "examples" / "geared_fivebar.toml")
+    g, v, doc = win.gears, win.view, win.document
+    win.show_tab("gears")
+    v.fit()
+    g.place_btn.click()
+    where = np.array([-45.0, -35.0])
+    send_mouse(v, QEvent.MouseButtonPress, tuple(screen_of(v, where[None])[0]))
+    assert np.allclose(doc.train_input, where, atol=1e-9)
+    g.connect_btn.click()
+    send_mouse(v, QEvent.MouseButtonPress, tuple(screen_of(v, where[None])[0] + 3.0))  # the input gear
+    g1 = next(x for x in g._scene_gears if x["name"] == "gear1")
+    send_mouse(v, QEvent.MouseButtonPress, tuple(screen_of(v, g1["center"][None, :2])[0] + [5.0, 0.0]))
+    assert doc.gear_pairs == (("input", "gear1"),)
+    gears = {x["name"]: x for x in g.train}
+    idlers = [x for x in g.train if x["role"] == "idler"]
+    # input and gear1 turn the same way (+1): an odd number of idlers between them
+    assert len(idlers) % 2 == 1
+    chain = ["input"] + [x["name"] for x in idlers] + ["gear1"]
+    for a, b in zip(chain, chain[1:]):  # each meshing pair: centres r_a + r_b apart, omega_b = -omega_a r_a / r_b
+        ga, gb = gears[a], gears[b]
+        d = np.hypot(*(np.subtract(ga["center"], gb["center"])[:2]))
+        assert d == pytest.approx(ga["radius"] + gb["radius"], abs=1e-6)
+        assert Fraction(gb["omega"]) == -Fraction(ga["omega"]) * Fraction(ga["teeth"], gb["teeth"])
+    assert len(v.gears) == len(g.train)
+    win.undo_action.trigger()
+    assert doc.gear_pairs == () and not any(x["role"] == "idler" for x in g.train)

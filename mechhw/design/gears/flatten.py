@@ -12,8 +12,9 @@ motor torque (N m)
 
 g is the periodic cubic spline through knot values y_j at u_j = j / N (the same
 interpolant ``PhaseProfile`` builds from its samples, so the written profile is exactly
-the optimised one); F, F', F'', F''' at the evaluation points are linear in y. SLSQP
-minimises the peak |tau_m| (an epigraph variable) with analytic gradients, keeping the
+the optimised one); F and its first three derivatives at the evaluation points are linear
+in y. SLSQP minimises a smooth p-norm of tau_m, then its peak (an epigraph variable), with
+analytic gradients (forward-mode for the curvature rules), keeping the
 pair printable at centre distance A and module m: both pitch radii >= 2.25 m and both
 pitch curves convex with radius of curvature >= 6 m (``noncircular.check_teeth``'s rules,
 with a safety margin; concave stretches are not used).
@@ -22,7 +23,6 @@ with a safety margin; concave stretches are not used).
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -233,15 +233,17 @@ class FlattenResult:
         return float(np.sqrt(np.mean(self.torque_after ** 2)))
 
 
-def flatten(load: CrankLoad, rps: float, distance: float, module: float, knots: int = 32, per_piece: int = 4,
+def flatten(load: CrankLoad, rps: float, distance: float, module: float, knots: int = 16, per_piece: int = 4,
             start=None, maxiter: int = 150) -> FlattenResult:
     """Minimise the peak motor torque over a cycle at motor speed ``rps`` (rev/s) with a printable
     pair at centre distance ``distance`` and module ``module`` (mm). ``start``: knot values to begin at.
 
-    The torque is bounded at ``per_piece`` points per spline piece, the printability rules at
-    ``per_piece + 1`` from its start to its end (the final check of the pair, ``NoncircularPair.check_teeth``, is on a dense grid
-    with the margin MARGIN left for what falls between them); the best feasible iterate SLSQP visits is kept (one restart from it when
-    SLSQP stops early), never one worse than the start.
+    A smooth p-norm of the torque (p = 8, then 32) is minimised first, then its peak. The
+    torque is bounded at ``per_piece`` points per spline piece, the printability rules at
+    ``per_piece + 1`` from the piece's start to its end (``NoncircularPair.check_teeth``
+    checks the pair on a dense grid afterwards; MARGIN covers what falls between). The best
+    printable iterate SLSQP visits is kept (one restart from it when SLSQP stops early),
+    never one worse than the start.
     """
     if not rps > 0:
         raise ValueError("rps must be > 0")
@@ -267,7 +269,7 @@ def flatten(load: CrankLoad, rps: float, distance: float, module: float, knots: 
         tau, p = out
         return tau / scale, (p[:, 0:1] * B0 + p[:, 1:2] * B1 + p[:, 2:3] * B2) / scale
 
-    def printable(y, grad=False):
+    def printable_raw(y, grad=False):
         _, d1, d2, d3 = cbasis.jet(y)
         (D1, S1), (D2, S2) = curvature_terms(A, d1, d2, d3)
         terms = [(D1, A ** 2), (S1 ** 1.5 - rho * D1, A ** 3), (D2, A ** 2), (S2 ** 1.5 - rho * D2, A ** 3)]
@@ -276,6 +278,14 @@ def flatten(load: CrankLoad, rps: float, distance: float, module: float, knots: 
             return val
         jac = [C1, -C1] + [(t.d[:, 0:1] * C1 + t.d[:, 1:2] * C2 + t.d[:, 2:3] * C3) / s for t, s in terms]
         return val, np.vstack(jac)
+
+    # rows of very different sizes (the curvature rows see the third derivative, ~ N^3 y) are
+    # normalised by their gradient norm at the start
+    row = 1.0 / np.maximum(np.linalg.norm(printable_raw(y0, True)[1], axis=1), 1e-12)
+
+    def printable(y, grad=False):
+        out = printable_raw(y, grad)
+        return (out[0] * row, out[1] * row[:, None]) if grad else out * row
 
     def cons(x):
         t = torque(x[:n])
@@ -295,16 +305,6 @@ def flatten(load: CrankLoad, rps: float, distance: float, module: float, knots: 
             pk = float(np.abs(torque(y)).max())
             if pk < best["peak"]:
                 best["peak"], best["y"] = pk, y.copy()
-
-    # rows of very different sizes (the curvature rows see the third derivative, ~ N^3 y) are
-    # normalised by their gradient norm at the start
-    _, P0 = printable(y0, True)
-    row = 1.0 / np.maximum(np.linalg.norm(P0, axis=1), 1e-12)
-    raw = printable
-
-    def printable(y, grad=False):  # noqa: F811 (the row-scaled form)
-        out = raw(y, grad)
-        return (out[0] * row, out[1] * row[:, None]) if grad else out * row
 
     def pnorm(y, p):
         t, J = torque(y, True)

@@ -14,6 +14,7 @@ through it). Lengths mm (mechanism units: a placement scale s turns module m / s
 from __future__ import annotations
 
 import dataclasses
+import math
 from fractions import Fraction
 
 import numpy as np
@@ -114,7 +115,8 @@ class SnapCost:
     max_error: tuple
 
 
-def snap_cost(type_name: str, params, similarity, target, module: float, maxiter: int = 60) -> SnapCost:
+def snap_cost(type_name: str, params, similarity, target, module: float, maxiter: int = 60,
+              time_limit: float | None = None) -> SnapCost:
     """Snap an optimized geared mechanism (params (k,), ``placement.Similarity``) to teeth of
     ``module`` (mm, world), re-optimize the other parameters with the distance and the placement
     fixed (Eq. 2 against ``target`` (m, 2) mm, no timing) and report the curve error at each step."""
@@ -133,11 +135,23 @@ def snap_cost(type_name: str, params, similarity, target, module: float, maxiter
         return float(np.sqrt(np.mean(dist ** 2))), float(dist.max())
 
     e0 = err(p)
-    if mt.gear_ratio < 0:
-        d, _, _ = snap_distance(mt.gear_ratio, p[0], module / s)
-        p[0] = d
+    if mt.gear_ratio < 0:  # the nearest meshing distance (of the four nearest) that gives a working mechanism
+        q = _reduced(mt.gear_ratio)
+        step = module / s * (q.numerator + q.denominator) / 2  # the distance per tooth multiple
+        kmin = -(-MIN_TEETH // min(q.numerator, q.denominator))
+        kf = p[0] / step
+        ks = sorted({max(kmin, math.floor(kf) + j) for j in (-1, 0, 1, 2)}, key=lambda k: abs(k - kf))
+        for k in ks:
+            trial = p.copy()
+            trial[0] = k * step
+            if mt.check(trial) is None:
+                p = trial
+                break
+        else:
+            raise GearError(type_name, "distance", f"no shaft distance near {p[0] * s:.4g} mm that teeth of module "
+                                                   f"{module:g} mm mesh at gives a working mechanism")
     snapped = p.copy()
-    e1 = err(snapped) if mt.check(snapped) is None else (float("inf"), float("inf"))
+    e1 = err(snapped)
 
     def build(q):
         return mt.build_fn(np.concatenate([[snapped[0]], q]))
@@ -145,12 +159,13 @@ def snap_cost(type_name: str, params, similarity, target, module: float, maxiter
     def feasible(q):
         return mt.check(np.concatenate([[snapped[0]], q]))
 
-    if mt.gear_ratio < 0 and mt.check(snapped) is None:
+    if mt.gear_ratio < 0:
         res = optimize(build, snapped[1:], mt.lower[1:], mt.upper[1:], target, marker=mt.marker,
-                       similarity=similarity, transform=False, feasible=feasible, maxiter=maxiter, outer=2)
+                       similarity=similarity, transform=False, feasible=feasible, maxiter=maxiter, outer=2,
+                       time_limit=time_limit)
         if res.rms <= e1[0]:
             p = np.concatenate([[snapped[0]], res.params])
-    e2 = err(p) if mt.check(p) is None else e1
+    e2 = err(p)
     g = real_gears(type_name, p, module / s)
     teeth = tuple(z for _, z in g.gears.values())
     return SnapCost(p, module, teeth, (e0[0], e1[0], e2[0]), (e0[1], e1[1], e2[1]))
