@@ -75,12 +75,18 @@ class BuildResult:
 
 # ----- preparing the assembly ---------------------------------------------------------------------
 def grounded_to_shafts(asm: Assembly) -> Assembly:
-    """A copy in which every moving component pinned to a fixed one at a single point turns on a
+    """A flat copy (every z set to 0: the layers decide the heights) in which every moving
+    component pinned to a fixed one at a single point turns on a
     shaft there instead: its origin moved to the pin (points shifted, so nothing moves in the
     world) and the pin replaced by ``Fixed(free_phase=True)``, the form ``mechhw.fab`` makes
     shafts and support bearings from. Components already on a shaft through that point just
     lose the pin."""
     asm = copy.deepcopy(asm)
+    for c in asm.components:  # the layers decide every height: drop the drawn z (gear planes of a design)
+        c.position = c.position * np.array([1.0, 1.0, 0.0])
+        c.points = {k: v * np.array([1.0, 1.0, 0.0]) for k, v in c.points.items()}
+        if c.com is not None:
+            c.com = c.com * np.array([1.0, 1.0, 0.0])
     fixed = {c.component for c in asm.all_connections() if isinstance(c, Fixed) and not c.free_phase}
     shafted = {c.component for c in asm.all_connections() if isinstance(c, Fixed) and c.free_phase}
     ground_pins: dict[str, list[int]] = {}

@@ -1,0 +1,247 @@
+"""The motion atlas at scale: exploration to saturation, query cost as the atlas grows, cost growth.
+
+Writes the ``## Motion atlas at scale`` section of benchmarks/RESULTS.md and
+``docs/img/atlas-scaling.png`` (log-log). Baselines are measured in the same run.
+
+    python benchmarks/bench_atlas.py [--budget S] [--sizes 24000,240000,1000000]
+
+1. Saturation: every database type explored (2-worker LocalCluster, one task per type) at
+   the default radius and at half of it, until ``patience`` probes bring nothing new (the
+   paper's stopping rule) or ``--budget`` seconds per type, whichever comes first.
+2. Query: exact top-5 (``curves.nearest``, no approximation) plus the alignment of the 5
+   (``placement.align``), against atlases of 24 k (explored), 240 k and 10^6 curves (grown
+   synthetically: uniform parameters of the 8 types whose curve closes, not Poisson-disk). Baseline: the
+   exact full scan (``curves.distances(exact=True)``) of the same atlas.
+3. Growth: the same query cost, the plan's cost per pose against cycle length, components
+   and batch size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT))
+from results import machine, write_section  # noqa: E402
+
+from mechhw.design import curves as cv  # noqa: E402
+from mechhw.design import database as D  # noqa: E402
+from mechhw.design import mechanisms as M  # noqa: E402
+from mechhw.design import types as ty  # noqa: E402
+from mechhw.design.metric import default_metric  # noqa: E402
+from mechhw.design.placement import align  # noqa: E402
+
+HEADING = "## Motion atlas at scale"
+PNG = ROOT.parent / "docs" / "img" / "atlas-scaling.png"
+
+
+class Deadline:
+    """cancel() for ``explore``: True once ``seconds`` have passed since its first call (picklable)."""
+
+    def __init__(self, seconds: float):
+        self.seconds, self.t0 = seconds, None
+
+    def __call__(self) -> bool:
+        if self.t0 is None:
+            self.t0 = time.perf_counter()
+        return time.perf_counter() - self.t0 > self.seconds
+
+
+def saturation(budget: float):
+    from mechhw.jobs import atlas
+
+    rows = []
+    with atlas.cluster_client(workers=2) as client:
+        for radius in (D.DEFAULT_RADIUS, D.DEFAULT_RADIUS / 2):
+            t0 = time.perf_counter()
+            db = atlas.build_atlas(max_per_type=None, radius=radius, client=client, cancel=Deadline(budget))
+            wall = time.perf_counter() - t0
+            for t, s in db.stats.items():
+                sel = db.select([t])
+                nbytes = sum(a[sel].nbytes for a in (db.params, db.curves)) + 2 * sum(
+                    getattr(db.descriptors, k)[sel].nbytes for k in ("features", "points", "kappa", "l_max", "rotation"))
+                rows.append((radius, t, s["accepted"], s["probes"], s["infeasible"], s["rejected"], s["seconds"],
+                             s["saturated"], nbytes))
+            rows.append((radius, "all (2 workers, wall)", len(db), sum(s["probes"] for s in db.stats.values()),
+                         None, None, wall, all(s["saturated"] for s in db.stats.values()), None))
+    return rows
+
+
+def synthetic(n: int, seed: int = 0):
+    """(curves (n, 96, 2) float32, shape descriptors) of uniform parameters of the 8 types whose
+    closed-form trace closes (not screened by the types' checks: only the query's cost matters)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(D.N_TRACE) / D.N_TRACE
+    per = -(-n // len(M.DATABASE_TYPES))
+    curves = []
+    for name in M.DATABASE_TYPES:
+        mt = M.get(name)
+        got = 0
+        while got < per:
+            P = rng.uniform(mt.lower, mt.upper, (min(2 * (per - got), 20_000), mt.nparams))
+            c, ok = D._trace_curves(mt, P, D.N_TRACE)
+            c = c[ok][: per - got].astype(np.float32)
+            curves.append(c)
+            got += len(c)
+    curves = np.concatenate(curves)[:n]
+    parts = [cv.describe(curves[s:s + 50_000].astype(float), curves[s:s + 50_000].astype(float).mean(1))
+             for s in range(0, n, 50_000)]
+    return curves, cv.Descriptors.concat(parts)
+
+
+def query_cost(curves, desc, targets, w, repeat: int = 3, baseline: bool = True):
+    """Median ms of exact top-5 + align, and of the exact full scan (baseline)."""
+    for arr in (desc._fast(), desc._spectra()):
+        pass
+    tq, tb = [], []
+    for x in targets:
+        q = cv.describe(x, x.mean(0))
+        best = []
+        for _ in range(repeat):
+            t1 = time.perf_counter()
+            idx, _ = cv.nearest(q, desc, w, k=5)
+            for i in idx:
+                align(np.asarray(curves[i], float), x)
+            best.append(time.perf_counter() - t1)
+        tq.append(min(best))
+        if baseline:
+            t1 = time.perf_counter()
+            d = cv.distances(q, desc, w, exact=True)
+            top = np.argsort(d)[:5]
+            for i in top:
+                align(np.asarray(curves[i], float), x)
+            tb.append(time.perf_counter() - t1)
+            assert np.allclose(np.sort(d[top]), np.sort(d[idx]), rtol=1e-9, atol=1e-12)  # exact top-5
+    return 1e3 * np.median(tq), (1e3 * np.median(tb) if tb else float("nan"))
+
+
+def plan_growth():
+    """Seconds per pose of ``simulate_type`` against cycle length, batch size and components."""
+    out = []
+    for name in ("fourbar", "geared_fivebar_r-1", "jansen"):
+        typ = ty.builtin(name)
+        P = np.repeat(typ.default[None], 1, 0)
+        for T in (36, 360, 3600):
+            t = _best(lambda: typ.simulate(P, T))
+            out.append(("cycle length", name, T, t, t / T))
+        for B in (1, 10, 100, 1000):
+            Pb = np.repeat(typ.default[None], B, 0)
+            t = _best(lambda: typ.simulate(Pb, 100))
+            out.append(("batch size", name, B, t, t / (100 * B)))
+    return out
+
+
+def _best(fn, repeat=3):
+    fn()
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--budget", type=float, default=20.0, help="s per type and radius for saturation")
+    ap.add_argument("--sizes", default="24000,240000,1000000")
+    ap.add_argument("--skip-saturation", action="store_true")
+    args = ap.parse_args()
+    t_start = time.perf_counter()
+    w = default_metric().weights
+    lines = [HEADING, "", f"`python benchmarks/bench_atlas.py --budget {args.budget:g}` on {machine()}.", ""]
+    if not args.skip_saturation:
+        sat = saturation(args.budget)
+        lines += ["### Exploration to saturation", "",
+                  f"Stopping rule: {8 * D.BATCH} probes in a row without a new curve (saturated), or "
+                  f"{args.budget:g} s per type (budget). Memory: the stored arrays of the type (parameters, "
+                  "curves, both descriptor sets).", "",
+                  "| radius | type | curves | probes | infeasible | rejected | s | saturated | memory |",
+                  "|---|---|---:|---:|---:|---:|---:|---|---:|"]
+        for r, t, n, pr, inf, rej, s, sat_, nb in sat:
+            lines.append(f"| {r:g} | {t} | {n} | {pr} | {'' if inf is None else inf} | {'' if rej is None else rej} | "
+                         f"{s:.1f} | {'yes' if sat_ else 'no (budget)'} | {'' if nb is None else f'{nb / 2**20:.1f} MiB'} |")
+        lines.append("")
+    # ---- query cost as the atlas grows
+    rng = np.random.default_rng(7)
+    targets = []
+    for j in range(10):
+        mt = M.get(M.DATABASE_TYPES[j % 8])
+        targets.append(mt.trace(mt.sample(rng, 1)[0], np.arange(64) / 64)[:, :2] * 1.7 + 12.0)
+    sizes = [int(s) for s in args.sizes.split(",")]
+    qrows = []
+    for n in sizes:
+        t0 = time.perf_counter()
+        if n == 24000:
+            db = D.build(max_per_type=3000, workers=2, seed=0)
+            curves, desc, how = db.curves, db.shape, "explored (Poisson-disk, radius 0.3)"
+        else:
+            curves, desc = synthetic(n)
+            how = "synthetic (uniform parameters)"
+        tbuild = time.perf_counter() - t0
+        desc._fast()
+        per_curve = (sum(getattr(desc, k).nbytes for k in ("features", "points", "kappa", "l_max", "rotation"))
+                     + sum(v.nbytes for v in desc._cache.values()) + curves.nbytes) / n
+        tq, tb = query_cost(curves, desc, targets, w, baseline=n <= 240000)
+        qrows.append((n, how, tq, tb, per_curve, tbuild))
+        del curves, desc
+    lines += ["### Query cost as the atlas grows", "",
+              "Exact top-5 by the metric (lower bounds, float32 sift with its proved error bound, float64 "
+              "FFT; the top 5 checked equal to the full scan's) plus the similarity alignment of the 5; "
+              "median of 10 targets, best of 3 each. Memory per curve: the query's arrays (shape "
+              "descriptors, their spectra and float32 matrix, the curve itself).", "",
+              "| curves | atlas | top-5 + align | exact full scan + align (same run) | ratio | memory per curve | set-up |",
+              "|---:|---|---:|---:|---:|---:|---:|"]
+    for n, how, tq, tb, pc, tbld in qrows:
+        ratio = f"{tb / tq:.0f}x" if np.isfinite(tb) else ""
+        lines.append(f"| {n:,} | {how} | {tq:.2f} ms | {'' if not np.isfinite(tb) else f'{tb:.1f} ms'} | {ratio} | "
+                     f"{pc / 1024:.2f} KiB | {tbld:.0f} s |")
+    lines.append("")
+    # ---- growth with work
+    growth = plan_growth()
+    lines += ["### How cost grows with work", "", "| work | type | size | s | per unit |", "|---|---|---:|---:|---:|"]
+    for what, name, size, t, per in growth:
+        lines.append(f"| {what} | {name} | {size} | {1e3 * t:.2f} ms | {1e6 * per:.3f} us a pose |")
+    for n, _, tq, _, _, _ in qrows:
+        lines.append(f"| atlas size | query | {n} | {tq:.2f} ms | {1e6 * tq / 1e3 / n:.4f} us a curve |")
+    comps = {name: len(ty.builtin(name).model.comp_names) for name in ("fourbar", "geared_fivebar_r-1", "jansen")}
+    lines += ["", "Components per type (the third axis of work): " + ", ".join(f"{k} {v}" for k, v in comps.items())
+              + ".", "", f"![cost growth]({Path('../docs/img') / PNG.name})", "",
+              f"Total {time.perf_counter() - t_start:.0f} s."]
+    plot(growth, qrows, comps)
+    text = "\n".join(lines) + "\n"
+    write_section(HEADING, text)
+    print(text)
+
+
+def plot(growth, qrows, comps):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 3.6))
+    axs = fig.subplots(1, 3)
+    for name in comps:
+        g = [(s, t) for w_, n, s, t, _ in growth if w_ == "cycle length" and n == name]
+        axs[0].loglog(*zip(*g), "o-", label=f"{name} ({comps[name]} comps)")
+        g = [(s, t) for w_, n, s, t, _ in growth if w_ == "batch size" and n == name]
+        axs[1].loglog(*zip(*g), "o-", label=name)
+    axs[2].loglog([r[0] for r in qrows], [r[2] / 1e3 for r in qrows], "o-", label="exact top-5 + align")
+    fin = [(r[0], r[3] / 1e3) for r in qrows if np.isfinite(r[3])]
+    if fin:
+        axs[2].loglog(*zip(*fin), "s--", label="full scan (baseline)")
+    for ax, xl in zip(axs, ("phases per cycle", "members (100 phases)", "curves in the atlas")):
+        ax.set_xlabel(xl)
+        ax.set_ylabel("s")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(PNG, dpi=110)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""Pieces of `mechhw build` against independent truth: kinematics kept by the shaft conversion,
+gear teeth that mesh with backlash (shapely distances), the exact check on closed-form overlaps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mechhw.design.assembly import Fixed, Pin
+from mechhw.design.solver import simulate
+from mechhw.files.assembly import load_assembly
+from mechhw.jobs.build import find_gears, grounded_to_shafts, intersections
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "configs" / "examples"
+
+
+def test_ground_pins_become_shafts_with_the_same_motion():
+    asm = load_assembly(EXAMPLES / "jansen.toml")
+    conv = grounded_to_shafts(asm)
+    fixed = {"ground"}
+    assert not [c for c in conv.connections if isinstance(c, Pin) and {c.a.component, c.b.component} & fixed]
+    shafts = sorted(c.component for c in conv.connections if isinstance(c, Fixed) and c.free_phase)
+    assert shafts == ["crank", "link_c", "upper"]
+    a, b = simulate(asm, steps=72), simulate(conv, steps=72)
+    assert np.allclose(a.markers, b.markers, atol=1e-7)
+    assert np.allclose(conv.component("upper").position[:2], [-38.0, -7.8])  # the pivot Z
+
+
+def test_spur_gears_mesh_with_backlash_over_the_cycle():
+    shapely = pytest.importorskip("shapely")
+    from mechhw.design.printing import DEFAULT_PROFILE as prof
+    from mechhw.fab.gears import spur_outline
+
+    asm = grounded_to_shafts(load_assembly(EXAMPLES / "geared_fivebar.toml"))
+    tr = simulate(asm, steps=360)
+    gears, mesh = find_gears(asm, tr.model, tr.states[0])
+    assert mesh == [("gear2", "gear1")]
+    assert {n: (g.teeth, g.module) for n, g in gears.items()} == {"gear1": (20, 2.0), "gear2": (20, 2.0)}
+    ci = tr.model.comp_names
+    local = {n: spur_outline(g.module, g.teeth, prof, phase=g.phase) for n, g in gears.items()}
+    gaps = []
+    for k in range(0, 360, 7):
+        poly = {}
+        for n, v in local.items():
+            s = tr.states[k, ci.index(n)]
+            c, si = np.cos(s[5]), np.sin(s[5])
+            poly[n] = shapely.Polygon(v @ np.array([[c, si], [-si, c]]) + s[:2])
+        assert not poly["gear1"].intersects(poly["gear2"]), k
+        gaps.append(poly["gear1"].distance(poly["gear2"]))
+    # backlash 0.15 mm on the pitch circle is a gap of about 0.15 cos 20 deg along the line of action
+    assert max(gaps) < prof.backlash and min(gaps) > 0.25 * prof.backlash
+
+
+def test_exact_check_finds_closed_form_overlaps():
+    m3 = pytest.importorskip("manifold3d")
+    cube = m3.Manifold.cube((1.0, 1.0, 1.0))
+    I = np.eye(4)
+    shift = np.eye(4)
+    shift[0, 3] = 0.75
+    far = np.eye(4)
+    far[0, 3] = 5.0
+    place = np.stack([np.stack([I, shift, far]), np.stack([I, far, shift])])  # (2 phases, 3 parts)
+    hits = intersections([cube, cube, cube], ["a", "b", "c"], place, np.array([0.0, 0.5]))
+    assert [(a, b, ph) for a, b, ph, _ in hits] == [("a", "b", 0.0), ("a", "c", 0.5)]
+    assert [round(v, 9) for *_, v in hits] == [0.25, 0.25]
+    assert intersections([cube, cube, cube], ["a", "b", "c"], place, np.array([0.0, 0.5]),
+                         skip_pairs=[("a", "b"), ("c", "a")]) == []
