@@ -30,6 +30,9 @@ ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 from results import machine, write_section  # noqa: E402
 
+from scipy.spatial import cKDTree  # noqa: E402
+
+from mechhw.design import atlas as A  # noqa: E402
 from mechhw.design import curves as cv  # noqa: E402
 from mechhw.design import database as D  # noqa: E402
 from mechhw.design import mechanisms as M  # noqa: E402
@@ -95,21 +98,22 @@ def synthetic(n: int, seed: int = 0):
     return curves, cv.Descriptors.concat(parts)
 
 
-def query_cost(curves, desc, targets, w, repeat: int = 3, baseline: bool = True):
-    """Median ms of exact top-5 + align, and of the exact full scan (baseline)."""
-    for arr in (desc._fast(), desc._spectra()):
-        pass
-    tq, tb = [], []
+def query_cost(curves, desc, targets, w, tree, repeat: int = 3, baseline: bool = True):
+    """Median ms of exact top-5 + align through the k-d tree, through the linear bound pass
+    (``curves.nearest``), and of the exact full scan (baseline)."""
+    desc._fast()
+    tq, tl, tb = [], [], []
     for x in targets:
         q = cv.describe(x, x.mean(0))
-        best = []
-        for _ in range(repeat):
-            t1 = time.perf_counter()
-            idx, _ = cv.nearest(q, desc, w, k=5)
-            for i in idx:
-                align(np.asarray(curves[i], float), x)
-            best.append(time.perf_counter() - t1)
-        tq.append(min(best))
+        for fn, out in ((lambda: A.nearest(q, desc, w, k=5, index=tree), tq), (lambda: cv.nearest(q, desc, w, k=5), tl)):
+            best = []
+            for _ in range(repeat):
+                t1 = time.perf_counter()
+                idx, _ = fn()
+                for i in idx:
+                    align(np.asarray(curves[i], float), x)
+                best.append(time.perf_counter() - t1)
+            out.append(min(best))
         if baseline:
             t1 = time.perf_counter()
             d = cv.distances(q, desc, w, exact=True)
@@ -118,7 +122,7 @@ def query_cost(curves, desc, targets, w, repeat: int = 3, baseline: bool = True)
                 align(np.asarray(curves[i], float), x)
             tb.append(time.perf_counter() - t1)
             assert np.allclose(np.sort(d[top]), np.sort(d[idx]), rtol=1e-9, atol=1e-12)  # exact top-5
-    return 1e3 * np.median(tq), (1e3 * np.median(tb) if tb else float("nan"))
+    return 1e3 * np.median(tq), 1e3 * np.median(tl), (1e3 * np.median(tb) if tb else float("nan"))
 
 
 def plan_growth():
@@ -186,29 +190,35 @@ def main():
             how = "synthetic (uniform parameters)"
         tbuild = time.perf_counter() - t0
         desc._fast()
-        per_curve = (sum(getattr(desc, k).nbytes for k in ("features", "points", "kappa", "l_max", "rotation"))
-                     + sum(v.nbytes for v in desc._cache.values()) + curves.nbytes) / n
-        tq, tb = query_cost(curves, desc, targets, w, baseline=n <= 240000)
-        qrows.append((n, how, tq, tb, per_curve, tbuild))
+        t0 = time.perf_counter()
+        tree = cKDTree(A.bound_coords(desc, w), balanced_tree=False, compact_nodes=False)
+        tindex = time.perf_counter() - t0
+        resident = (sum(getattr(desc, k).nbytes for k in ("features", "points", "kappa", "l_max", "rotation"))
+                    + sum(v.nbytes for v in desc._cache.values()) + tree.data.nbytes + tree.indices.nbytes) / n
+        tq, tl, tb = query_cost(curves, desc, targets, w, tree, baseline=n <= 240000)
+        qrows.append((n, how, tq, tb, (resident, curves.shape[1] * curves.shape[2] * 8), tbuild, tl, tindex))
         del curves, desc
     lines += ["### Query cost as the atlas grows", "",
               "Exact top-5 by the metric (lower bounds, float32 sift with its proved error bound, float64 "
               "FFT; the top 5 checked equal to the full scan's) plus the similarity alignment of the 5; "
-              "median of 10 targets, best of 3 each. Memory per curve: the query's arrays (shape "
-              "descriptors, their spectra and float32 matrix, the curve itself).", "",
-              "| curves | atlas | top-5 + align | exact full scan + align (same run) | ratio | memory per curve | set-up |",
-              "|---:|---|---:|---:|---:|---:|---:|"]
-    for n, how, tq, tb, pc, tbld in qrows:
+              "median of 10 targets, best of 3 each, one traversal direction (`database.query` tries both: "
+              "twice this). In memory per curve: the shape descriptors, their spectra and float32 matrix, the "
+              "k-d tree's data; the curve itself is only read for the 5 alignments, so it can stay on disk "
+              "(`files.database.load_database(path, mmap=True)`). Baseline: the exact distance to every curve.", "",
+              "| curves | atlas | top-5 + align, k-d tree | same, linear bound pass | exact full scan + align "
+              "(same run) | full scan / tree | in memory per curve | curve (float64, mmap-able) | set-up, tree |",
+              "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for n, how, tq, tb, (res, cb), tbld, tl, tix in qrows:
         ratio = f"{tb / tq:.0f}x" if np.isfinite(tb) else ""
-        lines.append(f"| {n:,} | {how} | {tq:.2f} ms | {'' if not np.isfinite(tb) else f'{tb:.1f} ms'} | {ratio} | "
-                     f"{pc / 1024:.2f} KiB | {tbld:.0f} s |")
+        lines.append(f"| {n:,} | {how} | {tq:.2f} ms | {tl:.2f} ms | {'' if not np.isfinite(tb) else f'{tb:.1f} ms'} | "
+                     f"{ratio} | {res / 1024:.2f} KiB | {cb} B | {tbld:.0f} s, {tix:.1f} s |")
     lines.append("")
     # ---- growth with work
     growth = plan_growth()
     lines += ["### How cost grows with work", "", "| work | type | size | s | per unit |", "|---|---|---:|---:|---:|"]
     for what, name, size, t, per in growth:
         lines.append(f"| {what} | {name} | {size} | {1e3 * t:.2f} ms | {1e6 * per:.3f} us a pose |")
-    for n, _, tq, _, _, _ in qrows:
+    for n, _, tq, *_ in qrows:
         lines.append(f"| atlas size | query | {n} | {tq:.2f} ms | {1e6 * tq / 1e3 / n:.4f} us a curve |")
     comps = {name: len(ty.builtin(name).model.comp_names) for name in ("fourbar", "geared_fivebar_r-1", "jansen")}
     lines += ["", "Components per type (the third axis of work): " + ", ".join(f"{k} {v}" for k, v in comps.items())
@@ -230,7 +240,8 @@ def plot(growth, qrows, comps):
         axs[0].loglog(*zip(*g), "o-", label=f"{name} ({comps[name]} comps)")
         g = [(s, t) for w_, n, s, t, _ in growth if w_ == "batch size" and n == name]
         axs[1].loglog(*zip(*g), "o-", label=name)
-    axs[2].loglog([r[0] for r in qrows], [r[2] / 1e3 for r in qrows], "o-", label="exact top-5 + align")
+    axs[2].loglog([r[0] for r in qrows], [r[2] / 1e3 for r in qrows], "o-", label="exact top-5 + align (k-d tree)")
+    axs[2].loglog([r[0] for r in qrows], [r[6] / 1e3 for r in qrows], "^-", label="same, linear bound pass")
     fin = [(r[0], r[3] / 1e3) for r in qrows if np.isfinite(r[3])]
     if fin:
         axs[2].loglog(*zip(*fin), "s--", label="full scan (baseline)")

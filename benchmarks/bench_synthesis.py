@@ -13,6 +13,7 @@ from __future__ import annotations
 import sys
 import argparse
 import collections
+import contextlib
 import os
 import platform
 import time
@@ -26,7 +27,7 @@ from mechhw.design import database as D
 from mechhw.design import mechanisms as M
 from mechhw.design import synthesis as S
 from mechhw.design.metric import default_metric
-from mechhw.design.sensitivity import finite_difference_markers, sensitivities
+from mechhw.design.sensitivity import finite_difference_markers, sensitivities, type_sensitivities
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results import write_section as write_results_section  # noqa: E402
 
@@ -145,6 +146,7 @@ def run(quick: bool) -> str:
                  f"{100 * rc['curves']:.0f} % of the top-5 curves, {100 * rc['types']:.0f} % of the top-5 distinct "
                  f"types (target asked: 95 %; several types trace the same simple loops).")
     # ---- 3. end to end synthesis for the largest database types (9 parameters + 4 placement)
+    S.synthesize(targets[0], db, k=5)  # first call: numba cache load, spectra (reported apart)
     for big, seed in (("geared_fivebar_r-1", 21), ("geared_fivebar_r-2", 22), ("geared_slider_r2", 23)):
         mt = M.get(big)
         p_hidden = mt.sample(np.random.default_rng(seed), 1)[0]
@@ -154,20 +156,19 @@ def run(quick: bool) -> str:
         res = S.synthesize(target, db, k=5, time_limit=8.0)
         te2e = time.perf_counter() - t1
         b = res.best
-        build, feasible, lo, hi = S.type_problem(big)
-        c0 = mt.trace(mt.default, np.arange(64) / 64)[:, :2].mean(0)
-        sim0 = S.Similarity(2.0, np.eye(2), target.mean(0) - 2.0 * c0)
-        t2 = time.perf_counter()
-        r0 = S.optimize(build, mt.default, lo, hi, target, similarity=sim0, feasible=feasible, time_limit=8.0,
-                        method="trf")
-        tnodb = time.perf_counter() - t2
+        with assembly_path():
+            t2 = time.perf_counter()
+            r0 = S.synthesize(target, db, k=5, time_limit=8.0)
+            tbase = time.perf_counter() - t2
+        b0 = r0.best
         rows.append((f"synthesize a {mt.nparams}-parameter {big} curve (32 points, no timing), query + optimize",
-                     f"{te2e:.1f} s, best {b.type}: rms {b.rms:.3f} mm, max {b.max_error:.3f} mm "
-                     f"({100 * b.max_error / span:.2f} % of span {span:.0f} mm)",
-                     f"no database (start at the true type's default), same budget: rms {r0.rms:.3f} mm, max "
-                     f"{r0.max_error:.3f} mm in {tnodb:.1f} s", f"{r0.rms / max(b.rms, 1e-12):.1f}x lower rms"))
+                     f"{te2e:.2f} s, best {b.type}: rms {b.rms:.3f} mm, max {b.max_error:.3f} mm "
+                     f"({100 * b.max_error / span:.2f} % of span {span:.0f} mm), {b.result.evaluations} solves",
+                     f"Assembly per evaluation, BLAS threads as they are: {tbase:.2f} s, best {b0.type}: rms "
+                     f"{b0.rms:.3f} mm, max {b0.max_error:.3f} mm, {b0.result.evaluations} solves",
+                     f"{tbase / te2e:.1f}x faster"))
         notes.append(f"- synthesis of the {big} curve: query {1e3 * res.query_seconds:.1f} ms, optimization "
-                     f"{res.optimize_seconds:.1f} s; seed rms {b.seed_rms:.3f} mm -> {b.rms:.3f} mm; alternatives: "
+                     f"{res.optimize_seconds:.2f} s; seed rms {b.seed_rms:.3f} mm -> {b.rms:.3f} mm; alternatives: "
                      + ", ".join(f"{c.type} {c.rms:.2f} mm" for c in res.candidates[1:]) + ".")
     # optimizer: the paper's L-BFGS-B vs trust-region Gauss-Newton on the same seed and budget
     m0 = res.best.match
@@ -177,25 +178,40 @@ def run(quick: bool) -> str:
     for method in ("trf", "lbfgsb"):
         t2 = time.perf_counter()
         ropt[method] = S.optimize(build, m0.params, lo, hi, target, similarity=sim, feasible=feasible,
-                                  method=method, time_limit=8.0)
+                                  method=method, time_limit=8.0, param_type=S.param_type(m0.type))
         ropt[method].seconds = time.perf_counter() - t2
     a_, b2 = ropt["trf"], ropt["lbfgsb"]
     rows.append((f"optimizer on the best seed ({m0.type}), 8 s budget: trust-region Gauss-Newton (default)",
                  f"rms {a_.rms:.3f} mm in {a_.evaluations} solves, {a_.seconds:.1f} s",
                  f"L-BFGS-B (paper): rms {b2.rms:.3f} mm in {b2.evaluations} solves, {b2.seconds:.1f} s",
                  f"{b2.rms / max(a_.rms, 1e-12):.1f}x lower rms"))
-    # ---- 4. gradient: IFT vs finite differences of re-solves
+    # ---- 4. gradient: IFT (Eq. 4) from the parameter matrix vs the Assembly path and FD
+    from mechhw.design import types as ty
+    from mechhw.design.model import compile_assembly
+    from mechhw.design.solver import solve
+
     for name in ("fourbar", "geared_fivebar_r-1", "geared_slider_r1"):
         mt = M.get(name)
         p = mt.sample(np.random.default_rng(2), 1)[0]
         ph = np.arange(64) / 64
-        t_ift = min(_timed(lambda: sensitivities(mt.build_fn, p, ph)) for _ in range(3))
+        typ = ty.builtin(name)
+
+        def newton_ift():  # the motion by Gauss-Newton continuation, then the IFT on Assemblies
+            tr = solve(compile_assembly(mt.build_fn(p)), ph, check_rank=False, closed_form=False).member(0)
+            return sensitivities(mt.build_fn, p, ph, traj=tr)
+
+        t_new = min(_timed(lambda: type_sensitivities(typ, p, ph)) for _ in range(5))
+        t_asm = min(_timed(lambda: sensitivities(mt.build_fn, p, ph)) for _ in range(3))
+        t_newton = min(_timed(newton_ift) for _ in range(3))
         t_fd = min(_timed(lambda: finite_difference_markers(mt.build_fn, p, ph)) for _ in range(3))
-        g1 = sensitivities(mt.build_fn, p, ph).dmarkers_dp
+        g1 = type_sensitivities(typ, p, ph).dmarkers_dp
         g2 = finite_difference_markers(mt.build_fn, p, ph, rel_step=1e-5)
-        rows.append((f"gradient dx/dp, {name} ({mt.nparams} params, 64 phases), IFT (Eq. 4)",
-                     f"{1e3 * t_ift:.1f} ms", f"central FD of re-solves: {1e3 * t_fd:.1f} ms",
-                     f"{t_fd / t_ift:.1f}x (max diff {np.abs(g1 - g2).max():.1e} mm)"))
+        rows.append((f"gradient dx/dp, {name} ({mt.nparams} params, 64 phases), IFT (Eq. 4) from the parameter "
+                     f"matrix + plan", f"{1e3 * t_new:.2f} ms",
+                     f"IFT on Assemblies: {1e3 * t_asm:.1f} ms (plan), {1e3 * t_newton:.1f} ms (Newton-solved); "
+                     f"central FD of re-solves: {1e3 * t_fd:.1f} ms",
+                     f"{t_asm / t_new:.1f}x / {t_newton / t_new:.1f}x / {t_fd / t_new:.0f}x "
+                     f"(max diff to FD {np.abs(g1 - g2).max():.1e} mm)"))
     # ---- 5. literature: nine-point path synthesis (exact solutions exist, Wampler et al. 1992)
     tfb = time.perf_counter()
     fdb = D.build(["fourbar"], max_per_type=1000 if quick else 3000, seed=0)
@@ -224,6 +240,18 @@ def run(quick: bool) -> str:
     lines = [HEADING, "", head, "", "| what | ours | baseline (same run) | ratio |", "|---|---|---|---|"]
     lines += [f"| {a} | {b_} | {c} | {d} |" for a, b_, c, d in rows]
     return "\n".join(lines + [""] + notes + [""])
+
+
+@contextlib.contextmanager
+def assembly_path():
+    """The baseline: synthesis as before the fast path (an Assembly compiled and solved per
+    evaluation and per perturbed parameter, BLAS left multi-threaded)."""
+    saved = S.param_type, S.single_thread_blas
+    S.param_type, S.single_thread_blas = (lambda name: None), contextlib.nullcontext
+    try:
+        yield
+    finally:
+        S.param_type, S.single_thread_blas = saved
 
 
 def _timed(fn):

@@ -193,6 +193,7 @@ def _add_drive(sub) -> None:
     p.add_argument("--cycles", type=float, default=1.0, help="crank revolutions (default 1)")
     p.add_argument("--log", default="run.csv", help="run log CSV, written as it goes (default run.csv)")
     p.add_argument("--plot", help="PNG of commanded vs measured phase and predicted vs measured torque")
+    p.add_argument("--cal", help="calibration file (CAL.toml from `mechhw calib`) of this device")
     p.set_defaults(func=_run_drive)
 
 
@@ -204,7 +205,13 @@ def _run_drive(args) -> int:
     kind = args.schedule or "constant"
     if args.cycles <= 0:
         raise InputError("--cycles", "", f"must be > 0, got {args.cycles}")
-    res = drive(args.design, args.device, rpm=args.rpm, kind=kind, cycles=args.cycles, log=args.log,
+    device = args.device
+    if args.cal:
+        from mechhw.files.device import load_device_config
+        from mechhw.jobs.calib import apply_calibration, load_calibration
+
+        device = apply_calibration(load_device_config(args.device), load_calibration(args.cal))
+    res = drive(args.design, device, rpm=args.rpm, kind=kind, cycles=args.cycles, log=args.log,
                 profile=args.profile)
     if args.plot:
         write_bytes(args.plot, run_plot(res))
@@ -243,6 +250,42 @@ def _run_bench(args) -> int:
         print(f"calibrated [options] for {cfg.source}: torque_constant = {opts['torque_constant']:.4g}, "
               f"torque_offset = {opts['torque_offset']:.4g}")
     print(f"report: {args.out}/bench.json, {args.out}/bench.png")
+    return 0
+
+
+# ----- calib --------------------------------------------------------------------------------
+def _add_calib(sub) -> None:
+    p = sub.add_parser("calib", help="calibrate a device: zero offset, direction, ratio, backlash, torque constant, "
+                                     "friction; writes CAL.toml")
+    p.add_argument("device", help="device TOML")
+    p.add_argument("--design", help="assembly TOML whose crank the motor turns: the known load (servo)")
+    p.add_argument("--out", required=True, help="calibration file to write (CAL.toml)")
+    p.add_argument("--rpm", default="12,24,36", help="comma-separated crank speeds of the runs (default 12,24,36)")
+    p.add_argument("--zero-here", action="store_true",
+                   help="jog-and-set: the crank stands at the design's phase 0 now; only the zero offset is measured")
+    p.set_defaults(func=_run_calib)
+
+
+def _speeds(text: str) -> list[float]:
+    try:
+        rpms = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError("--rpm", "", f"not a comma-separated list of numbers: {text!r}") from None
+    if not rpms or min(rpms) <= 0:
+        raise InputError("--rpm", "", "give one or more speeds > 0")
+    return rpms
+
+
+def _run_calib(args) -> int:
+    from mechhw.jobs.calib import calibrate, summary
+    from mechhw.progress import bar
+
+    rpms = _speeds(args.rpm)
+    with bar(2 * len(rpms), "calib") as b:
+        cal = calibrate(args.device, args.design, args.out, rpms, zero_here=args.zero_here,
+                        progress=lambda k, what: b.update(1, what))
+    print(summary(cal))
+    print(f"wrote {args.out}")
     return 0
 
 
@@ -392,7 +435,7 @@ def _run_build(args) -> int:
 
 
 # ----- registry ---------------------------------------------------------------------------
-ADDERS = [_add_demo, _add_simulate, _add_sim, _add_metric, _add_db, _add_synthesize, _add_drive, _add_bench,
+ADDERS = [_add_demo, _add_simulate, _add_sim, _add_metric, _add_db, _add_synthesize, _add_drive, _add_bench, _add_calib,
           _add_export, _add_gears, _add_gui, _add_layers, _add_design, _add_build]
 
 

@@ -112,6 +112,12 @@ class FabricationError(MechhwError):
     exit_code = 3
 
 
+class DesignError(MechhwError):
+    """A character cannot be designed: names the curve, gear pair or part and why."""
+
+    exit_code = 3
+
+
 class GearError(MechhwError):
     """Gears cannot be made as asked: names the gear (or pair) and the constraint or field that binds."""
 

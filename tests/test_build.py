@@ -35,7 +35,7 @@ def test_spur_gears_mesh_with_backlash_over_the_cycle():
 
     asm = grounded_to_shafts(load_assembly(EXAMPLES / "geared_fivebar.toml"))
     tr = simulate(asm, steps=360)
-    gears, mesh = find_gears(asm, tr.model, tr.states[0])
+    gears, mesh, _ = find_gears(asm, tr.model, tr.states[0])
     assert mesh == [("gear2", "gear1")]
     assert {n: (g.teeth, g.module) for n, g in gears.items()} == {"gear1": (20, 2.0), "gear2": (20, 2.0)}
     ci = tr.model.comp_names

@@ -100,6 +100,14 @@ def test_every_file_and_every_part_watertight(which, request):
         assert mesh.is_watertight and mesh.volume > 0, p.name
     scene = trimesh.load(out / "assembly.3mf")
     assert len(scene.geometry) == len(stls)
+    ezdxf = pytest.importorskip("ezdxf")
+    doc = ezdxf.readfile(out / "layers.dxf")
+    used = {e.dxf.layer for e in doc.modelspace()}
+    count = int(re.search(r"- (\d+) layers for", (out / "report.md").read_text()).group(1))
+    walls = {"wall_" + n.split(":", 1)[1] for n in names if n.startswith("wall:")}
+    assert used == {f"layer_{k}" for k in range(count)} | walls
+    svg = (out / "layers.svg").read_text()
+    assert all(f'id="{n}"' in svg for n in used)
 
 
 @pytest.mark.parametrize("which", ["jansen", "fivebar"])
@@ -186,3 +194,60 @@ def test_malformed_character_exit_2_nothing_written(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "char.toml" in err[0] and "parts[0]" in err[0]
     assert not out.exists()
+
+
+def test_crank_pin_through_its_shaft_exit_3_names_pair_and_phase(tmp_path, capsys):
+    """gear2's crank pin moved to 3.5 mm from its axis: the pin (radius 1.5) and the shaft
+    (radius 2) overlap by construction, whatever the layers."""
+    text = (EXAMPLES / "geared_fivebar.toml").read_text()
+    text = text.replace("B = [0.0, 10.0, 0.0], pitch", "B = [0.0, 3.5, 0.0], pitch").replace(
+        "B = [40.0, 10.0, 0.0], J", "B = [40.0, 3.5, 0.0], J")
+    bad = tmp_path / "close.toml"
+    bad.write_text(text)
+    out = tmp_path / "out"
+    assert main(["build", str(bad), "--out", str(out), "--check-phases", "8"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "pin:gear2.B-link2.B and shaft:gear2 intersect" in err[0] and "at phase 0.0000" in err[0]
+    assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def one_leg(tmp_path_factory):
+    """A one-curve character (the design test's), designed and built end to end."""
+    from tests.test_cli_design import LEG
+
+    d = tmp_path_factory.mktemp("leg")
+    (d / "leg.toml").write_text(LEG)
+    assert main(["build", str(d / "leg.toml"), "--out", str(d / "out"), "--check-phases", "4"]) == 0
+    return d / "out"
+
+
+def _area(poly) -> float:
+    p = np.asarray(poly, float)
+    return 0.5 * abs(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+
+
+def test_character_builds_with_its_parts_as_plates(one_leg):
+    import tomllib
+
+    from tests.test_cli_design import LEG
+
+    char = tomllib.loads(LEG)
+    text = (one_leg / "report.md").read_text()
+    row = text.split("| driving mechanisms |")[1].splitlines()[2]
+    assert row.startswith(f"| {len(char['actuations'])} |")
+    for part in char["parts"]:
+        name = part["name"]
+        stl = one_leg / "parts" / (f"wall_{name}.stl" if name == char["body"] else f"{name}.stl")
+        mesh = trimesh.load(stl, force="mesh")
+        assert mesh.is_watertight
+        full = _area(part["outline"]) * part.get("thickness", 3.0)  # the outline extruded ...
+        holes = len(part["points"]) * np.pi * 2.21 ** 2 * part.get("thickness", 3.0)  # ... less a hole per point (at most a 2.21 mm bearing)
+        assert full - holes - 1e-6 <= mesh.volume <= full + 1e-6, name
+    assert overlaps(one_leg, every=18) == []
+    from mechhw.design.solver import simulate
+    from mechhw.files.assembly import load_assembly
+
+    tr = simulate(load_assembly(one_leg / "design.toml"), steps=72)
+    assert tr.markers.shape == (72, len(char["actuations"]), 3)

@@ -31,7 +31,7 @@ from mechhw.design import mechanisms as mech
 from mechhw.design.assembly import Assembly, Component, Marker, Pin, PointRef
 from mechhw.design.placement import Similarity, place_assembly
 from mechhw.design.synthesis import Infeasible, optimize
-from mechhw.errors import AssemblyError, InputError, MechhwError
+from mechhw.errors import AssemblyError, DesignError, InputError  # noqa: F401  (DesignError: part of this API)
 
 PLA_DENSITY = mech.PLA_DENSITY  # kg/mm^3
 GEARBOX_WIDTH = 3.0  # default gear box: this many curve spans wide ...
@@ -40,12 +40,6 @@ GEARBOX_GAP = 0.25  # ... its top this many spans below the curve's lowest point
 COMPACT_WEIGHT = 0.02  # ranking: rms (mm) + this x mechanism extent (mm): 50 mm larger ~ 1 mm worse
 MIN_TEETH = 17
 SCALE_RANGE = (0.2, 5.0)  # placement scale of a database mechanism (it is drawn 20-80 mm across)
-
-
-class DesignError(MechhwError):
-    """A character cannot be designed: names the curve, gear pair or part and why (exit 3)."""
-
-    exit_code = 3
 
 
 # ----- the user model ------------------------------------------------------------------------------------
@@ -102,11 +96,11 @@ class GearBox:
     size: np.ndarray  # (2,) width, height
 
     @property
-    def lo(self) -> np.ndarray:
+    def lo(self) -> np.ndarray:  # (2,) lower-left corner
         return self.center - self.size / 2
 
     @property
-    def hi(self) -> np.ndarray:
+    def hi(self) -> np.ndarray:  # (2,) upper-right corner
         return self.center + self.size / 2
 
     def excess(self, centres: np.ndarray, radii: np.ndarray) -> float:
@@ -232,11 +226,6 @@ def _point(ch: Character, ref: PointRef, field: str) -> np.ndarray:
     return np.asarray(part.points[ref.point], float)
 
 
-def _branch(H, K, X) -> float:
-    d1, d2 = K - H, X - H
-    return 1.0 if d1[0] * d2[1] - d1[1] * d2[0] >= 0 else -1.0
-
-
 def attach_curve(ch: Character, k: int, chain: Chain | None = None) -> np.ndarray:
     """The curve (m, 2) mm actuation k's attachment point must follow for its marker to follow its
     target (InputError naming the file, the actuation's curve and the point out of reach)."""
@@ -263,7 +252,7 @@ def dyad_ik(H, K, X0, Q0, target, what: str = "curve") -> np.ndarray:
         raise InputError(what, f"point {j + 1}", f"({x[j, 0]:.1f}, {x[j, 1]:.1f}) is {d[j]:.1f} mm from the pivot at "
                                                  f"({H[0]:.1f}, {H[1]:.1f}); the parts reach only {abs(l1 - l2):.1f} "
                                                  f"to {l1 + l2:.1f} mm")
-    s = _branch(H, K, X0)
+    s = 1.0 if (K - H)[0] * (X0 - H)[1] - (K - H)[1] * (X0 - H)[0] >= 0 else -1.0  # the drawn knee side
     e = (x - H) / d[:, None]
     along = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
     h = np.sqrt(np.maximum(l1 ** 2 - along ** 2, 0.0))
@@ -393,10 +382,6 @@ class CurveDesign:
     fit_phases: np.ndarray | None = None  # (m,) mechanism phase of each target point (timed curves)
 
 
-def _theta(p, sim):
-    return np.concatenate([p, sim.to_vector()])
-
-
 def _feasible(type_name, box, module, full):
     mt = mech.get(type_name)
 
@@ -480,7 +465,7 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     budget = ch.time_limit
     for m in ok[:refine]:
         build = mechanism_builder(m.type, act.name)
-        th0 = _theta(m.params, m.similarity)
+        th0 = np.concatenate([m.params, m.similarity.to_vector()])
         feas = _feasible(m.type, box, ch.module, build.full)
         if feas(th0):
             continue
@@ -501,7 +486,10 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     cbuild = chain_builder(ch, chain, act, mbuild, z=layer * ch.face_width)
     feas = _feasible(type_name, box, ch.module, mbuild.full)
     left = max(0.5, budget - (clock() - t0))
-    r2 = _opt(cbuild, th, act.curve, feas, act.name, 12, 0.5 * left, arc)
+    try:
+        r2 = _opt(cbuild, th, act.curve, feas, act.name, 12, 0.5 * left, arc)
+    except (AssemblyError, Infeasible) as e:
+        raise DesignError(f"actuation {act.name!r}: {type_name} pinned to part {chain.b!r}: {e}") from None
     # snap the gears to integer teeth on the module; the world shaft distance is then fixed
     p, sim = mbuild.full(r2.params)
     mt = mech.get(type_name)
@@ -518,7 +506,10 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
                           f"{type_name} fails: {why}")
     fcb = chain_builder(ch, chain, act, fbuild, z=layer * ch.face_width)
     left = max(0.5, budget - (clock() - t0))
-    r3 = _opt(fcb, th_f, act.curve, ffeas, act.name, 10, left, arc)
+    try:
+        r3 = _opt(fcb, th_f, act.curve, ffeas, act.name, 10, left, arc)
+    except (AssemblyError, Infeasible) as e:
+        raise DesignError(f"actuation {act.name!r}: {type_name} with {teeth} teeth: {e}") from None
     p, sim = fbuild.full(r3.params)
     ext = _extents(type_name, [p], [sim])[0]
     cd = CurveDesign(act, chain, type_name, p, sim, teeth, {}, layer, r3.rms, r3.max_error, r2.rms,
@@ -551,7 +542,7 @@ def _passing_phases(closest, fitted, wanted) -> np.ndarray:
 
 
 def _box_text(box: GearBox) -> str:
-    return (f"{box.size[0]:.0f} x {box.size[1]:.0f} mm at ({box.center[0]:.0f}, {box.center[1]:.0f})")
+    return f"{box.size[0]:.0f} x {box.size[1]:.0f} mm at ({box.center[0]:.0f}, {box.center[1]:.0f})"
 
 
 def snap_options(ratio: float, distance: float, r1: float, module: float) -> list:

@@ -239,59 +239,6 @@ def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADI
                        probes, infeasible, rejected, time.perf_counter() - t0, saturated)
 
 
-# ----- shards: one type explored as several independent tasks, merged in task order --------------------
-def shard_box(type_name: str, shard: int, shards: int):
-    """(lower, upper) (k,) of shard ``shard`` of ``shards``: the type's box cut into equal slabs
-    along its first parameter."""
-    mt = mech.get(type_name)
-    lo, hi = mt.lower.copy(), mt.upper.copy()
-    edges = np.linspace(mt.lower[0], mt.upper[0], shards + 1)
-    lo[0], hi[0] = edges[shard], edges[shard + 1]
-    return lo, hi
-
-
-def explore_shard(type_name: str, shard: int, shards: int, weights, **kwargs) -> TypeSamples:
-    """Explore one shard (``explore`` on ``shard_box``, its own random stream); with
-    ``shards == 1`` exactly ``explore`` of the whole type. A plain top-level function of
-    plain arguments, so that process pools and cluster workers can run it."""
-    from mechhw.design import metric as metric_mod
-
-    m = metric_mod.Metric(np.asarray(weights, float))
-    if shards == 1:
-        return explore(type_name, metric=m, **kwargs)
-    lo, hi = shard_box(type_name, shard, shards)
-    return explore(type_name, metric=m, lower=lo, upper=hi, stream=(shard, shards), **kwargs)
-
-
-def merge_shards(parts: list[TypeSamples], weights, radius: float, max_curves: int | None = None) -> TypeSamples:
-    """One type's shards merged in the given (task) order: a curve closer than ``radius`` to a
-    curve of an earlier shard is dropped (counted as rejected), so the result is a Poisson-disk
-    set again and depends only on the parts and their order, never on which finished first."""
-    if len(parts) == 1:
-        return parts[0]
-    mt = mech.get(parts[0].type)
-    anchor = mt.anchor(mt.default)[:2]
-    kept_p, kept_c, stored = [], [], None
-    extra = 0
-    for s in parts:
-        if not s.accepted:
-            continue
-        d = cv.describe(s.curves, anchor)
-        keep = np.ones(s.accepted, bool) if stored is None else ~close_pairs(d, stored, weights, radius).any(axis=1)
-        extra += int((~keep).sum())
-        kept_p.append(s.params[keep])
-        kept_c.append(s.curves[keep])
-        stored = d[keep] if stored is None else cv.Descriptors.concat([stored, d[keep]])
-    k, n = parts[0].params.shape[1], parts[0].curves.shape[1]
-    params = np.concatenate(kept_p) if kept_p else np.zeros((0, k))
-    curves = np.concatenate(kept_c) if kept_c else np.zeros((0, n, 2))
-    if max_curves is not None:
-        params, curves = params[:max_curves], curves[:max_curves]
-    return TypeSamples(parts[0].type, params, curves, sum(s.probes for s in parts), sum(s.infeasible for s in parts),
-                       sum(s.rejected for s in parts) + extra, sum(s.seconds for s in parts),
-                       all(s.saturated for s in parts))
-
-
 # ----- the database ------------------------------------------------------------------------------
 @dataclasses.dataclass(eq=False)
 class MotionDatabase:
@@ -499,6 +446,8 @@ def query(db: MotionDatabase, target, k: int = 5, anchor=None, gearbox=None, met
     are discarded. ``per_type`` keeps at most that many matches of one type (distinct
     alternatives: the metric ranks the 32 k best, then the best of each type survive).
     """
+    from mechhw.design import atlas
+
     x = _check_target(target)
     w = np.asarray((metric.weights if metric is not None else db.weights), float)
     stored = db.descriptors if anchor is not None else db.shape
@@ -514,7 +463,8 @@ def query(db: MotionDatabase, target, k: int = 5, anchor=None, gearbox=None, met
     for rev in ((False, True) if both_directions else (False,)):
         xt = x[::-1] if rev else x
         q = cv.describe(xt, anchor if anchor is not None else xt.mean(0), n=stored.n)
-        idx, dist = cv.nearest(q, sub, w, k=min(ranked, len(sub)))
+        key = ("desc" if anchor is not None else "shape", None if types is None else tuple(sel), w.tobytes())
+        idx, dist = atlas.nearest(q, sub, w, k=min(ranked, len(sub)), index=atlas.cached_index(db, key, sub, w))
         cands += [(float(d), int(sel[i]), rev) for i, d in zip(idx, dist)]
     cands.sort()
     # candidates in metric order, at most per_type of a type; aligned (and, with a gear box,

@@ -411,7 +411,9 @@ def collision_sets(traj, outlines: list[np.ndarray], clearance: float = 0.5, pin
     V = np.concatenate([np.asarray(outlines[i], float) for i in comp]) if n else np.zeros((0, 2))
     V3 = np.concatenate([V, np.zeros((len(V), 1))], 1)
     W = world_points(traj.states[None], owner, V3[None], planar=model.planar)[0]  # (T, H, 3)
-    step = np.linalg.norm(np.roll(W, -1, 0) - W, axis=-1).max(0) if T > 1 else np.zeros(len(V))
+    # consecutive samples only: a gear at a non-integer ratio is not back at its start pose after one
+    # input revolution, so the last-to-first 'step' is no step of the motion
+    step = np.linalg.norm(np.diff(W, axis=0), axis=-1).max(0) if T > 1 else np.zeros(len(V))
     pad = np.zeros(n)
     np.maximum.at(pad, np.repeat(np.arange(n), counts), step)
     grow = 0.5 * pad + 0.5 * clearance
@@ -460,7 +462,7 @@ def collision_sets(traj, outlines: list[np.ndarray], clearance: float = 0.5, pin
     pin_hits = np.zeros((0, 3), int)
     if layered:
         P = world_points(traj.states[None], np.array(pin_comp), np.array(pin_pts)[None], planar=model.planar)[0]
-        pstep = np.linalg.norm(np.roll(P, -1, 0) - P, axis=-1).max(0) if T > 1 else np.zeros(len(layered))
+        pstep = np.linalg.norm(np.diff(P, axis=0), axis=-1).max(0) if T > 1 else np.zeros(len(layered))
         pxy = P[..., :2].copy()
         pxy[..., 0] += shift * np.arange(T)[:, None]
         discs = shapely.buffer(shapely.points(pxy.reshape(-1, 2)), np.tile(pin_radius + 0.5 * pstep, T), quad_segs=4)

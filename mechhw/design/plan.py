@@ -11,10 +11,11 @@ cycle, so the mechanism cannot jump branch; a negative discriminant is a lock-up
 
 The plan is built once per topology (``build_plan``) and compiled into a flat program:
 the phase steps (drivers, gears, fixed bodies) are evaluated with numpy over all
-members and phases, then one compiled loop (numba) runs the geometric steps for every
-(member, phase), takes the phase of every body placed from points, checks every
-constraint row of the planar form and writes states and markers. Components the plan
-cannot reach are left to Newton (``solver``).
+members and phases (or are the driver angles themselves), then one compiled loop
+(numba, ``plan_program``) runs the geometric steps for every (member, phase), takes the
+phase of every body placed from points, checks every constraint row of the planar form
+and writes states and markers. Components the plan cannot reach are left to Newton
+(``solver``).
 """
 
 from __future__ import annotations
@@ -25,15 +26,10 @@ import numpy as np
 
 from mechhw.design.model import Model, Params
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a core dependency; the same code runs uncompiled
-    def njit(*args, **kwargs):
-        return args[0] if args and callable(args[0]) else (lambda f: f)
-
-# opcodes of the compiled program; one row of ``Plan.ops`` per geometric step
-_FIXED, _ANGLE, _FIXPOS, _PIN_ALPHA, _TWO, _DYAD, _RRP, _RPR = range(8)
-_NARGS = 10
+from mechhw.design import plan_program
+from mechhw.design.plan_program import ANGLE as _ANGLE, DYAD as _DYAD, FIXED as _FIXED, FIXPOS as _FIXPOS
+from mechhw.design.plan_program import NARGS as _NARGS, PIN_ALPHA as _PIN_ALPHA, RPR as _RPR, RRP as _RRP
+from mechhw.design.plan_program import TWO as _TWO
 
 
 @dataclasses.dataclass
@@ -71,12 +67,14 @@ class PlanResult:
     """One run of the plan for B members at T driver settings: ``states (B, T, N, 3 or 6)``
     mm and rad; ``bad (B, T)``: a step could not close (lock-up) or was degenerate;
     ``residual (B, T)``: max |C| over the rows the plan did not construct, or None;
-    ``markers (B, T, M, 3)`` mm, or None."""
+    ``markers (B, T, M, 3)`` mm, or None; ``first (B,)`` int, with a tolerance: the first
+    t where a member is bad or its residual exceeds its tolerance, -1 if none, else None."""
 
     states: np.ndarray
     bad: np.ndarray
     residual: np.ndarray | None
     markers: np.ndarray | None
+    first: np.ndarray | None = None
 
 
 def build_plan(model: Model) -> Plan:
@@ -332,7 +330,7 @@ class PlanRunner:
 
     def run(self, p: Params, theta: np.ndarray, signs: np.ndarray, S: np.ndarray | None = None,
             spatial: bool = False, unwrap: bool = False, residual: bool = False,
-            markers: bool = False) -> PlanResult:
+            markers: bool = False, tol: np.ndarray | None = None) -> PlanResult:
         """Poses of every member at driver angles theta (B, T, ndrv) rad.
 
         ``signs (B, nsteps)`` from ``branch_signs``. ``spatial``: states (B, T, N, 6), z,
@@ -341,7 +339,8 @@ class PlanRunner:
         points are made continuous along T; otherwise each lies within half a turn of the
         drawn phase. Components the plan does not reach keep the values in ``S``
         (B, T or 1, N, 3) (or the drawn pose). ``residual``: also max |C| over the planar
-        rows at every (member, phase); ``markers``: also the marker positions (mm).
+        rows at every (member, phase); ``markers``: also the marker positions (mm); ``tol``
+        (B,) mm with ``residual``: also each member's first failing t (``first``).
         """
         m = self.model
         B, T = theta.shape[:2]
@@ -350,239 +349,24 @@ class PlanRunner:
         mk = np.empty((B, T, nmk, 3))
         bad = np.empty((B, T), bool)
         res = np.empty((B, T))
+        first = np.empty(B, np.int64)
         c = np.ascontiguousarray
-        init = _NO_STATES if S is None else c(S, float)
-        _run(*self.plan.topo, c(p.points, float), c(p.state0, float), c(p.fx_state, float),
-             self.angles(p, theta), c(p.ph_ratio, float), c(p.ph_offset, float), c(p.pol_dir, float),
-             c(theta, float), c(signs, float), init, S is None, bool(unwrap), bool(residual), nmk,
-             out, mk, bad, res)
+        init = plan_program.NO_STATES if S is None else c(S, float)
+        chk = plan_program.NO_TOL if tol is None or not residual else c(tol, float)
+        plan_program.run(*self.plan.topo, c(p.points, float), c(p.state0, float), c(p.fx_state, float),
+                         self.angles(p, theta), c(p.ph_ratio, float), c(p.ph_offset, float), c(p.pol_dir, float),
+                         c(theta, float), c(signs, float), init, S is None, bool(unwrap), bool(residual), nmk,
+                         chk, out, mk, bad, res, first)
         if residual and len(self.plan.check_profile):
             A = out[..., -1]
             for k in self.plan.check_profile:
                 f = np.asarray(m.ph_profile[k](A[..., m.ph_b[k]])[0], float)
                 res = np.maximum(res, np.abs(A[..., m.ph_a[k]] - p.ph_offset[:, k, None] - f))
-        return PlanResult(out, bad, res if residual else None, mk if markers else None)
-
-
-_NO_STATES = np.zeros((1, 1, 1, 3))
-
-
-@njit(cache=True, nogil=True)
-def _run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, drv_chk, fx_comp, fx_dim,
-         fx_src, mk_point, placed, complete, points, state0, fx, ang, ph_ratio, ph_off, pol_dir3, theta, signs, init,
-         from_drawn, unwrap, residual, nmk, out, mk, bad, res):
-    """The compiled program: every op for every (member b, phase t), then phases, rows, markers.
-
-    Writes ``out`` (B, T, N, 3|6), ``mk`` (B, T, nmk, 3), ``bad`` (B, T) and ``res`` (B, T)
-    (max |C|, only with ``residual``). Start values: the drawn pose (``from_drawn``) or
-    ``init`` (B, T or 1, N, 3).
-    """
-    B, T, N = out.shape[0], out.shape[1], out.shape[2]
-    W = out.shape[3]
-    X = np.empty(N, np.complex128)  # positions x + iy
-    R = np.empty(N, np.complex128)  # rotations e^{i alpha}
-    A = np.empty(N)
-    X0 = np.empty(N, np.complex128)
-    R0 = np.empty(N, np.complex128)
-    A0 = np.empty(N)
-    e0 = np.empty(N, np.complex128)  # e^{-i alpha_drawn}
-    prev = np.zeros(N)  # unwrapping: previous relative phase and the turns added so far
-    turns = np.zeros(N)
-    z = np.empty(points.shape[1], np.complex128)
-    rad = np.zeros((ops.shape[0], 2))
-    pol_dir = np.empty(pol_dir3.shape[1], np.complex128)
-    ti = init.shape[1]
-    two_pi = 2.0 * np.pi
-    for b in range(B):
-        for q in range(points.shape[1]):
-            z[q] = points[b, q, 0] + 1j * points[b, q, 1]
-        for q in range(pol_dir3.shape[1]):
-            pol_dir[q] = pol_dir3[b, q, 0] + 1j * pol_dir3[b, q, 1]
-        for c in range(N):
-            e0[c] = np.cos(state0[b, c, 5]) - 1j * np.sin(state0[b, c, 5])
-        for n in range(ops.shape[0]):  # link lengths of this member: constant over the cycle
-            if ops[n, 0] == _DYAD:
-                rad[n, 0] = _norm(z[ops[n, 7]] - z[ops[n, 3]])
-                rad[n, 1] = _norm(z[ops[n, 8]] - z[ops[n, 5]])
-            elif ops[n, 0] == _RRP:
-                rad[n, 0] = _norm(z[ops[n, 4]] - z[ops[n, 2]])
-        for t in range(T):
-            if t == 0 or (ti > 1 and not from_drawn):
-                for c in range(N):
-                    if from_drawn:
-                        X0[c] = state0[b, c, 0] + 1j * state0[b, c, 1]
-                        A0[c] = state0[b, c, 5]
-                        R0[c] = np.conj(e0[c])
-                    else:
-                        s = init[b, t if ti > 1 else 0, c]
-                        X0[c] = s[0] + 1j * s[1]
-                        A0[c] = s[2]
-                        R0[c] = np.cos(s[2]) + 1j * np.sin(s[2])
-            if not complete:  # bodies the plan does not reach keep their start values
-                X[:] = X0
-                R[:] = R0
-                A[:] = A0
-            lock = False
-            for n in range(ops.shape[0]):
-                k = ops[n, 0]
-                if k == _FIXED:
-                    if t == 0 or not complete:  # constant over the cycle; nothing overwrites it
-                        c, i = ops[n, 1], ops[n, 2]
-                        X[c] = fx[b, i, 0] + 1j * fx[b, i, 1]
-                        A[c] = fx[b, i, 5]
-                        R[c] = np.cos(A[c]) + 1j * np.sin(A[c])
-                elif k == _ANGLE:
-                    c = ops[n, 1]
-                    A[c] = ang[b, t, ops[n, 2]]
-                    R[c] = np.cos(A[c]) + 1j * np.sin(A[c])
-                elif k == _FIXPOS:
-                    c, i = ops[n, 1], ops[n, 2]
-                    X[c] = fx[b, i, 0] + 1j * fx[b, i, 1]
-                elif k == _PIN_ALPHA:
-                    c, x, y = ops[n, 1], ops[n, 2], ops[n, 3]
-                    X[c] = X[kc[y]] + R[kc[y]] * z[y] - R[c] * z[x]
-                elif k == _TWO:
-                    c, x1, y1, x2, y2 = ops[n, 1], ops[n, 2], ops[n, 3], ops[n, 4], ops[n, 5]
-                    P1 = X[kc[y1]] + R[kc[y1]] * z[y1]
-                    P2 = X[kc[y2]] + R[kc[y2]] * z[y2]
-                    _place(X, R, c, z[x1], P1, z[x2], P2)
-                elif k == _DYAD:
-                    i, j, ai, pa, bj, pb, ci, cj = ops[n, 1], ops[n, 2], ops[n, 3], ops[n, 4], ops[n, 5], ops[n, 6], ops[n, 7], ops[n, 8]
-                    PA = X[kc[pa]] + R[kc[pa]] * z[pa]
-                    PB = X[kc[pb]] + R[kc[pb]] * z[pb]
-                    r1, r2 = rad[n, 0], rad[n, 1]
-                    dv = PB - PA
-                    d2 = dv.real * dv.real + dv.imag * dv.imag
-                    d = np.sqrt(d2)
-                    dd = d if d > 0 else 1.0
-                    a = (r1 * r1 - r2 * r2 + d2) / (2 * dd)
-                    h2 = r1 * r1 - a * a
-                    if h2 < 0 or d <= 0:
-                        lock = True
-                    h = np.sqrt(h2) if h2 > 0 else 0.0
-                    PC = PA + dv * ((a + 1j * signs[b, ops[n, 9]] * h) * (1.0 / dd))
-                    _place_r(X, R, i, z[ai], PA, z[ci], PC, r1)
-                    _place_r(X, R, j, z[bj], PB, z[cj], PC, r2)
-                elif k == _RRP:
-                    i, ai, pa, x, kk = ops[n, 1], ops[n, 2], ops[n, 3], ops[n, 4], ops[n, 5]
-                    PA = X[kc[pa]] + R[kc[pa]] * z[pa]
-                    lb = pol_b[kk]
-                    L = X[kc[lb]] + R[kc[lb]] * z[lb]
-                    D = R[kc[lb]] * pol_dir[kk]
-                    r0 = rad[n, 0]
-                    w = L - PA
-                    bb = (D * np.conj(w)).real
-                    disc = bb * bb - (w.real * w.real + w.imag * w.imag - r0 * r0)
-                    if disc < 0:
-                        lock = True
-                    u = -bb + signs[b, ops[n, 6]] * np.sqrt(disc if disc > 0 else 0.0)
-                    C = L + u * D
-                    _place_r(X, R, i, z[ai], PA, z[x], C, r0)
-                elif k == _RPR:
-                    # R (conj(d) (Q - P)) has imaginary part e = Im(conj(d) (zL - zx)): the
-                    # line of i (base zL, direction d, local) passes through Q
-                    i, x, y, pa, kk = ops[n, 1], ops[n, 2], ops[n, 3], ops[n, 4], ops[n, 5]
-                    P = X[kc[y]] + R[kc[y]] * z[y]
-                    Q = X[kc[pa]] + R[kc[pa]] * z[pa]
-                    d = pol_dir[kk]
-                    w = np.conj(d) * (Q - P)
-                    aw = _norm(w)
-                    e = (np.conj(d) * (z[pol_b[kk]] - z[x])).imag
-                    sg = e / aw if aw > 0 else 2.0
-                    if not abs(sg) <= 1.0:
-                        lock = True
-                        sg = 0.0
-                    q = (w * (1.0 / aw)) * (signs[b, ops[n, 6]] * np.sqrt(1.0 - sg * sg) - 1j * sg)
-                    R[i] = q
-                    X[i] = P - q * z[x]
-            for c in range(N):  # a degenerate step (coincident points) leaves NaN: a failure too
-                nan = X[c].real + X[c].imag + R[c].real + R[c].imag
-                if nan != nan:
-                    lock = True
-            # phases of bodies placed from points: relative to the drawn phase, unwrapped
-            for c in range(N):
-                if placed[c]:
-                    q = R[c] * e0[c]
-                    rel = np.arctan2(q.imag, q.real)
-                    if unwrap:
-                        if t == 0:
-                            turns[c] = 0.0
-                        elif rel - prev[c] > np.pi:  # both in (-pi, pi]: at most one turn apart
-                            turns[c] -= two_pi
-                        elif rel - prev[c] < -np.pi:
-                            turns[c] += two_pi
-                        prev[c] = rel
-                        rel += turns[c]
-                    A[c] = state0[b, c, 5] + rel
-            bad[b, t] = lock
-            o = out[b, t]
-            for c in range(N):
-                o[c, 0] = X[c].real
-                o[c, 1] = X[c].imag
-                o[c, W - 1] = A[c]
-                if W == 6:
-                    o[c, 2] = state0[b, c, 2]
-                    o[c, 3] = state0[b, c, 3]
-                    o[c, 4] = state0[b, c, 4]
-            if residual:
-                worst = 0.0
-                for q in range(pin_a.shape[0]):
-                    u, v = pin_a[q], pin_b[q]
-                    e = X[kc[u]] + R[kc[u]] * z[u] - X[kc[v]] - R[kc[v]] * z[v]
-                    worst = _worse(_worse(worst, abs(e.real)), abs(e.imag))
-                for i in range(pol_chk.shape[0]):
-                    q = pol_chk[i]
-                    u, v = pol_a[q], pol_b[q]
-                    D = R[kc[v]] * pol_dir[q]
-                    w = X[kc[u]] + R[kc[u]] * z[u] - X[kc[v]] - R[kc[v]] * z[v]
-                    worst = _worse(worst, abs((np.conj(D) * w).imag))
-                for i in range(ph_chk.shape[0]):
-                    q = ph_chk[i]
-                    worst = _worse(worst, abs(A[ph_a[q]] - ph_off[b, q] - ph_ratio[b, q] * A[ph_b[q]]))
-                for q in range(fx_comp.shape[0]):
-                    c, dm = fx_comp[q], fx_dim[q]
-                    val = X[c].real if dm == 0 else (X[c].imag if dm == 1 else A[c])
-                    worst = _worse(worst, abs(val - fx[b, fx_src[q] // 6, fx_src[q] % 6]))
-                for i in range(drv_chk.shape[0]):
-                    q = drv_chk[i]
-                    worst = _worse(worst, abs(A[drv[q]] - theta[b, t, q]))
-                res[b, t] = worst
-            for q in range(nmk):
-                u = mk_point[q]
-                P = X[kc[u]] + R[kc[u]] * z[u]
-                mk[b, t, q, 0] = P.real
-                mk[b, t, q, 1] = P.imag
-                mk[b, t, q, 2] = state0[b, kc[u], 2] + points[b, u, 2]
-
-
-@njit(cache=True)
-def _place(X, R, c, z1, P1, z2, P2):
-    """Body c placed so its local points z1, z2 (complex) lie at world P1 and on P1->P2."""
-    r = (P2 - P1) * np.conj(z2 - z1)
-    r = r * (1.0 / np.sqrt(r.real * r.real + r.imag * r.imag))
-    R[c] = r
-    X[c] = P1 - r * z1
-
-
-@njit(cache=True)
-def _place_r(X, R, c, z1, P1, z2, P2, r):
-    """``_place`` where |z2 - z1| = |P2 - P1| = r is known (a dyad link): no square root."""
-    q = (P2 - P1) * np.conj(z2 - z1) * (1.0 / (r * r))
-    R[c] = q
-    X[c] = P1 - q * z1
-
-
-@njit(cache=True)
-def _norm(q):
-    return np.sqrt(q.real * q.real + q.imag * q.imag)
-
-
-@njit(cache=True)
-def _worse(worst, e):
-    """The larger of two residuals; a NaN residual is infinitely bad."""
-    if e != e:
-        return np.inf
-    return e if e > worst else worst
+            if len(chk):  # the profile rows may fail earlier than the compiled rows did
+                fail = bad | ~(res <= chk[:, None])
+                first = np.where(fail.any(1), np.argmax(fail, 1), -1)
+        return PlanResult(out, bad, res if residual else None, mk if markers else None,
+                          first if len(chk) else None)
 
 
 def _rot(v, ang):

@@ -27,6 +27,7 @@ from mechhw.design.constraints import Planar, Spatial, dense, plain_states, rech
 from mechhw.design.model import Model, Params, compile_assembly, compile_batch
 from mechhw.design import sweep
 from mechhw.design.plan import PlanRunner, build_plan
+from mechhw.design.plan_program import cycle_angles
 from mechhw.errors import LockUp, OverConstrained, UnderConstrained
 
 TWO_PI = 2.0 * np.pi
@@ -116,8 +117,11 @@ def solve(model: Model, phases, check_rank: bool = True, closed_form: bool = Tru
     ``closed_form=False`` forces Newton everywhere (used to cross-check the plan).
     """
     t = np.atleast_1d(np.asarray(phases, dtype=float))
-    if t.ndim != 1 or not len(t) or not np.all(np.isfinite(t)):
+    if t.ndim != 1 or not len(t) or not np.isfinite(t).all():
         raise ValueError("phases must be a non-empty 1-D array of finite numbers")
+    prep = prepare(model)
+    if closed_form and prep.complete:
+        return _solve_plan(model, prep, t, check_rank)
     return _Solver(model, closed_form).run(t, check_rank)
 
 
@@ -160,9 +164,12 @@ class Prepared:
     """What the solver derives once from a compiled model and reuses on every solve.
 
     ``form`` the constraint rows (Planar or Spatial); ``plan`` the closed-form plan (planar
-    models) or None; ``signs`` its drawn-pose branch signs per member; ``scale`` (B,) the
-    length scale of each member (mm) for tolerances; ``rank_checked``: member 0's Jacobian
-    at the drawn pose has been proved to have full column rank.
+    models) or None, ``runner`` its PlanRunner, ``complete`` whether it places every
+    component; ``signs`` its drawn-pose branch signs per member; ``scale`` (B,) the length
+    scale of each member (mm) for tolerances, ``tol`` (B,) the residual tolerance (mm);
+    ``drivers`` the drivers' offsets, ratios and drawn angles, each (B, ndrv) rad,
+    contiguous; ``rank_checked``: member 0's Jacobian at the drawn pose has been proved to
+    have full column rank.
     """
 
     form: object
@@ -170,6 +177,10 @@ class Prepared:
     signs: object
     scale: np.ndarray
     rank_checked: bool = False
+    runner: PlanRunner | None = None
+    complete: bool = False
+    tol: np.ndarray | None = None
+    drivers: tuple = ()
 
 
 # Prepared data per compiled model, held by the solver (the Model itself stays a plain
@@ -181,16 +192,50 @@ def prepare(model: Model) -> Prepared:
     """The solver's derived data for ``model`` (built on first use, then reused)."""
     prep = _PREPARED.get(model)
     if prep is None:
+        p = model.params
         form = Planar(model) if model.planar else Spatial(model)
         plan = build_plan(model) if model.planar else None
-        signs = PlanRunner(model, plan).branch_signs(model.params) if plan is not None else None
-        prep = _PREPARED[model] = Prepared(form, plan, signs, _scale(model.params))
+        runner = PlanRunner(model, plan) if plan is not None else None
+        signs = runner.branch_signs(p) if plan is not None else None
+        scale = _scale(p)
+        c = np.ascontiguousarray
+        drivers = (c(p.drv_offset, float), c(p.drv_ratio, float), c(p.state0[:, model.drv_comp, 5], float))
+        prep = _PREPARED[model] = Prepared(form, plan, signs, scale, runner=runner, tol=1e-9 * scale,
+                                           complete=plan is not None and plan.complete, drivers=drivers)
     return prep
 
 
 def _form(model: Model):
     prep = prepare(model)
     return prep.form, prep.plan
+
+
+def _solve_plan(model: Model, prep: Prepared, t: np.ndarray, check_rank: bool) -> BatchResult:
+    """``solve`` where the closed-form plan places every component: one compiled run.
+
+    The drawn pose, the path from it to phase 0 and the cycle go through the plan at
+    once; states and markers are views of the cycle's part. Only members that fail (and
+    the first rank check of a model) go on to the diagnosis.
+    """
+    p, B = model.params, model.params.batch
+    th_all, npath, ordered = cycle_angles(t, *prep.drivers, PATH_STEP)
+    r = prep.runner.run(p, th_all, prep.signs, spatial=True, unwrap=ordered, residual=True, markers=True,
+                        tol=prep.tol)
+    S6, markers, first = r.states[:, 1 + npath:], r.markers[:, 1 + npath:], r.first
+    failures: list = [None] * B
+    failed = (first >= 0).any()
+    if not failed and (prep.rank_checked or not check_rank):
+        return BatchResult(model, t, S6, markers, np.ones(B, bool), failures)
+    s = _Solver(model)
+    s.start_checks(failures, r.states[:, 0][..., [0, 1, 5]], first != 0, th_all[:, 0], check_rank)
+    for b in np.flatnonzero(first > 0) if failed else ():
+        k = int(first[b])
+        failures[b] = s.lockup_error(b, t, k - 1 - npath, r.states[b, k][..., [0, 1, 5]], th_all[b, k])
+    ok = first < 0
+    if failed:
+        S6[~ok] = np.nan
+        markers[~ok] = np.nan
+    return BatchResult(model, t, S6, markers, ok, failures)
 
 
 def _scale(p: Params) -> np.ndarray:
@@ -209,8 +254,8 @@ class _Solver:
             self.plan = None
         self.B = self.p.batch
         self.scale = prep.scale
-        self.tol = 1e-9 * self.scale  # residual tolerance per member (mm / rad*mm)
-        self.runner = PlanRunner(model, self.plan) if self.plan is not None else None
+        self.tol = prep.tol  # residual tolerance per member (mm / rad*mm)
+        self.runner = prep.runner if self.plan is not None else None
         self.signs = prep.signs if self.runner else None
         d = self.form.dof
         known = self.plan.known if self.plan is not None else np.zeros(model.n_comp, bool)
@@ -235,6 +280,8 @@ class _Solver:
         return Planar.to_spatial(S, tmpl)
 
     def run(self, t: np.ndarray, check_rank: bool) -> BatchResult:
+        """Continuation from the drawn pose over phases t (T,): Newton, with the plan's
+        components filled in closed form (a complete plan goes through ``_solve_plan``)."""
         m, p, B = self.model, self.p, self.B
         T = len(t)
         failures: list = [None] * B
@@ -243,49 +290,32 @@ class _Solver:
         npath = int(np.ceil(np.max(np.abs(th_cycle[:, 0] - th_drawn)) / PATH_STEP)) if B else 0
         lam = np.arange(1, npath + 1) / npath if npath else np.zeros(0)  # (0, 1], npath steps
         th_path = th_drawn[:, None] + lam[None, :, None] * (th_cycle[:, :1] - th_drawn[:, None])
-        if self.complete:
-            # one evaluation of the plan: the drawn pose (driver at its drawn angle), the
-            # path from it to phase 0, and the cycle
-            th_all = np.concatenate([th_drawn[:, None], th_path, th_cycle], axis=1)
-            dt = np.diff(t)
-            ordered = T == 1 or bool(dt.min() > 0 and dt.max() <= 0.125)
-            r = self.runner.run(p, th_all, self.signs, spatial=True, unwrap=ordered, residual=True, markers=True)
-            S_all, bad = r.states, self.check_residual(r)
-            S_drawn, ok0 = S_all[:, 0][..., [0, 1, 5]], ~bad[:, 0]
-            self.start_checks(failures, S_drawn, ok0, th_drawn, check_rank)
-            S_cycle, charts = None, None
-            S6, markers = S_all[:, 1 + npath:], r.markers[:, 1 + npath:]
-            for b in np.flatnonzero(bad.any(1) & ok0) if bad.any() else ():
-                k = int(np.argmax(bad[b]))
-                failures[b] = self.lockup_error(b, t, k - 1 - npath, S_all[b, k][..., [0, 1, 5]], th_all[b, k])
-        else:
-            # the drawn pose, projected onto the constraints (driver held at its drawn angle)
-            S_drawn, ok0 = self.assemble(self.to_form(p.state0), th_drawn)
-            self.start_checks(failures, S_drawn, ok0, th_drawn, check_rank)
-            S_cycle = np.zeros((B, T) + S_drawn.shape[1:])
-            charts = None if self.base is None else np.zeros((B, T) + self.base.shape[1:])
-            ok = ok0.copy()
-            S = S_drawn.copy()
-            vel = np.full_like(S.reshape(B, -1), np.nan)
-            th_prev = th_drawn.copy()
-            for k, th in enumerate(np.concatenate([th_path, th_cycle], axis=1).transpose(1, 0, 2)):
-                idx = np.flatnonzero(ok)
-                if not len(idx):
-                    break
-                Sn, vn, okn = self.advance(idx, S[idx], vel[idx], th_prev[idx], th[idx])
-                S[idx], vel[idx] = self.rechart(idx, Sn), vn
-                for b in idx[~okn]:
-                    failures[b] = failures[b] or self.lockup_error(b, t, k - npath, S[b], th[b])
-                ok[idx] = okn
-                th_prev = th
-                if k >= npath:
-                    S_cycle[:, k - npath] = S
-                    if charts is not None:
-                        charts[:, k - npath] = self.base
+        # the drawn pose, projected onto the constraints (driver held at its drawn angle)
+        S_drawn, ok0 = self.assemble(self.to_form(p.state0), th_drawn)
+        self.start_checks(failures, S_drawn, ok0, th_drawn, check_rank)
+        S_cycle = np.zeros((B, T) + S_drawn.shape[1:])
+        charts = None if self.base is None else np.zeros((B, T) + self.base.shape[1:])
+        ok = ok0.copy()
+        S = S_drawn.copy()
+        vel = np.full_like(S.reshape(B, -1), np.nan)
+        th_prev = th_drawn.copy()
+        for k, th in enumerate(np.concatenate([th_path, th_cycle], axis=1).transpose(1, 0, 2)):
+            idx = np.flatnonzero(ok)
+            if not len(idx):
+                break
+            Sn, vn, okn = self.advance(idx, S[idx], vel[idx], th_prev[idx], th[idx])
+            S[idx], vel[idx] = self.rechart(idx, Sn), vn
+            for b in idx[~okn]:
+                failures[b] = failures[b] or self.lockup_error(b, t, k - npath, S[b], th[b])
+            ok[idx] = okn
+            th_prev = th
+            if k >= npath:
+                S_cycle[:, k - npath] = S
+                if charts is not None:
+                    charts[:, k - npath] = self.base
         okm = np.array([f is None for f in failures])
-        if not self.complete:
-            S6 = self.to_spatial(S_cycle, p) if charts is None else plain_states(S_cycle, charts)
-            markers = marker_positions(m, S6)
+        S6 = self.to_spatial(S_cycle, p) if charts is None else plain_states(S_cycle, charts)
+        markers = marker_positions(m, S6)
         if not okm.all():
             S6[~okm] = np.nan
             for a in (S_cycle, charts, markers):

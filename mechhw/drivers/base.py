@@ -45,6 +45,7 @@ class DeviceConfig:
     max_accel: float = 2.0  # crank rev/s^2
     telemetry_hz: float = 100.0
     options: dict = dataclasses.field(default_factory=dict)  # kind-specific
+    sim: dict = dataclasses.field(default_factory=dict)  # simulated imperfections ([sim], port = "sim" only)
     source: str = "<config>"  # file the config came from, for messages
 
     def motor_to_crank(self, motor_rev: float) -> float:
@@ -74,6 +75,46 @@ class Telemetry:
 
 
 LOG_COLUMNS = ("time_s", "phase_cmd", "phase_meas", "velocity_rps", "torque_Nm")
+
+
+class WallClock:
+    """Real time: ``now()`` is ``time.monotonic()`` (s), ``sleep(s)`` is ``time.sleep``."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        if seconds > 0:
+            time.sleep(seconds)
+
+
+class VirtualClock:
+    """Simulated time (s) shared by a driver and an in-process simulator.
+
+    Only ``sleep`` moves it, and at once: a wait costs no real time and the host's own
+    slowness costs no simulated time, so a run on a simulated device gives the same
+    result on an idle and on a busy machine. ``listen(fn)`` registers ``fn(t)``, called
+    in the sleeping thread after every advance (the simulator steps its physics there).
+    """
+
+    def __init__(self, t0: float = 0.0):
+        self._t = float(t0)
+        self._lock = threading.Lock()
+        self._listeners: list[Callable[[float], None]] = []
+
+    def now(self) -> float:
+        return self._t
+
+    def sleep(self, seconds: float) -> None:
+        with self._lock:
+            if seconds > 0:
+                self._t += seconds
+            t = self._t
+        for fn in list(self._listeners):
+            fn(t)
+
+    def listen(self, fn: Callable[[float], None]) -> None:
+        self._listeners.append(fn)
 
 
 class RunLog:
@@ -120,8 +161,10 @@ class CrankDriver(abc.ABC):
     #: device-specific telemetry columns written after the common ones
     extra_columns: tuple[str, ...] = ()
 
-    def __init__(self, config: DeviceConfig):
+    def __init__(self, config: DeviceConfig, clock=None):
+        """``clock``: the driver's time source (``now()`` s, ``sleep(s)``); default :class:`WallClock`."""
         self.config = config
+        self.clock = clock if clock is not None else WallClock()
         self._calls: queue.Queue = queue.Queue()
         self._closed = False
         self._close_lock = threading.Lock()
@@ -302,12 +345,12 @@ class CrankDriver(abc.ABC):
             self._stop()
 
     def _clock(self) -> Callable[[], float]:
-        """The time source of the streaming loop (override to inject a clock)."""
-        return time.monotonic
+        """The time source of the streaming loop: ``self.clock.now``."""
+        return self.clock.now
 
     def _sleep(self, seconds: float) -> None:
-        """Wait on the driver's clock (override together with ``_clock``)."""
-        time.sleep(seconds)
+        """Wait on the driver's clock."""
+        self.clock.sleep(seconds)
 
     # ----- hooks ---------------------------------------------------------------------------
     @abc.abstractmethod

@@ -52,7 +52,7 @@ def save_database(db: MotionDatabase, path, compact: bool = False) -> Path:
 
 def _array(z, path, key: str, ndim: int, dtype=float):
     try:
-        a = np.asarray(z[key]).astype(dtype)
+        a = np.asarray(z[key]).astype(dtype, copy=False)
     except (ValueError, TypeError):
         raise InputError(path, key, f"expected {dtype.__name__} values") from None
     if a.ndim != ndim:
@@ -60,19 +60,60 @@ def _array(z, path, key: str, ndim: int, dtype=float):
     return a
 
 
-def load_database(path) -> MotionDatabase:
-    """Read a database NPZ written by :func:`save_database`; InputError naming the key."""
+def load_database(path, mmap: bool = False) -> MotionDatabase:
+    """Read a database NPZ written by :func:`save_database`; InputError naming the key.
+
+    ``mmap``: the large arrays of an uncompressed file (not ``compact``) are read-only memory
+    maps of the file instead of copies in memory: pages are read when touched, so a query
+    that aligns 5 curves reads 5 curves, and a descriptor set it does not use stays on disk.
+    """
     try:
-        z = np.load(path, allow_pickle=False)
+        z = _Mapped(path) if mmap else np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise InputError(path, "", f"cannot read a motion database: {e}") from None
-    if not isinstance(z, np.lib.npyio.NpzFile):
+    if not isinstance(z, (np.lib.npyio.NpzFile, _Mapped)):
         raise InputError(path, "", "not an NPZ archive (a single .npy array)")
     try:
         with z:
             return _from_npz(z, path)
     except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:  # a damaged member
         raise InputError(path, "", f"cannot read a motion database: {e}") from None
+
+
+class _Mapped:
+    """The members of an NPZ as read-only memory maps where they are stored uncompressed and
+    large (``np.savez`` stores them), read normally otherwise. Used like ``np.load``'s NpzFile."""
+
+    _SMALL = 1 << 16  # bytes: read small members whole
+
+    def __init__(self, path):
+        self.path = str(path)
+        self._zip = zipfile.ZipFile(self.path)
+        self.files = [n[:-4] for n in self._zip.namelist() if n.endswith(".npy")]
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._zip.close()
+
+    def __getitem__(self, key):
+        info = self._zip.getinfo(key + ".npy")
+        if info.compress_type == zipfile.ZIP_STORED and info.file_size > self._SMALL:
+            with open(self.path, "rb") as fh:
+                fh.seek(info.header_offset)
+                head = fh.read(30)  # the zip local file header: name and extra field lengths at 26
+                fh.seek(info.header_offset + 30 + int.from_bytes(head[26:28], "little")
+                        + int.from_bytes(head[28:30], "little"))
+                version = np.lib.format.read_magic(fh)
+                read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                shape, fortran, dtype = read(fh)
+                offset = fh.tell()
+            if not dtype.hasobject:
+                return np.memmap(self.path, dtype=dtype, mode="r", offset=offset, shape=shape,
+                                 order="F" if fortran else "C")
+        with self._zip.open(info) as fh:
+            return np.lib.format.read_array(fh, allow_pickle=False)
 
 
 def _from_npz(z, path) -> MotionDatabase:

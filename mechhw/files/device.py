@@ -32,6 +32,7 @@ _FIELDS: dict[str, tuple[tuple[type, ...], bool]] = {
     "max_accel": ((int, float), False),
     "telemetry_hz": ((int, float), False),
     "options": ((dict,), False),
+    "sim": ((dict,), False),
 }
 _FLOATS = ("ratio", "zero_offset", "max_rpm", "max_accel", "telemetry_hz")
 
@@ -73,6 +74,10 @@ def config_from_dict(data: dict, source: str = "<config>") -> DeviceConfig:
     for key in ("max_rpm", "max_accel", "telemetry_hz"):
         if key in data and data[key] <= 0:
             raise InputError(source, key, f"must be > 0, got {data[key]}")
+    if "sim" in data:
+        from mechhw.files.calibration import check_sim_table
+
+        data = {**data, "sim": check_sim_table(data["sim"], data["kind"], source)}
     kw = {k: (float(v) if k in _FLOATS else v) for k, v in data.items() if k != "format"}
     cfg = DeviceConfig(source=str(source), **kw)
     options_for(cfg)  # the kind's options, checked now (named errors before anything opens)

@@ -1,6 +1,6 @@
 """The motion atlas on dask.distributed: exploration tasks on a cluster, merged deterministically.
 
-The work is one task per (type, shard) (``design.database.explore_shard``); each task draws
+The work is one task per (type, shard) (``design.atlas.explore_shard``); each task draws
 from its own random stream, so its result depends only on the seed, the type and the shard.
 The results are gathered and merged in task-key order (types in the order given, shards in
 index order), never in order of arrival: the same seed and shard count give the same
@@ -17,6 +17,7 @@ from typing import Callable
 
 import numpy as np
 
+from mechhw.design import atlas as design_atlas
 from mechhw.design import database, mechanisms
 from mechhw.errors import require
 
@@ -53,12 +54,12 @@ def run_tasks(tasks, weights, kwargs: dict, client=None, progress: Callable[[int
     if client is None:
         out = {}
         for key, t, j in tasks:
-            out[key] = database.explore_shard(t, j, shards, w, **kwargs)
+            out[key] = design_atlas.explore_shard(t, j, shards, w, **kwargs)
             if progress:
                 progress(out[key].accepted, t)
         return out
     distributed = require("dask.distributed", "atlas")
-    futures = {client.submit(database.explore_shard, t, j, shards, w, key=key, pure=False, **kwargs): (key, t)
+    futures = {client.submit(design_atlas.explore_shard, t, j, shards, w, key=key, pure=False, **kwargs): (key, t)
                for key, t, j in tasks}
     out = {}
     for fut in distributed.as_completed(list(futures)):
@@ -91,6 +92,6 @@ def build_atlas(types=None, max_per_type: int | None = 3000, seed: int = 0, radi
         kwargs.setdefault("max_probes", 10**12)
     tasks = task_keys(types, shards, seed)
     results = run_tasks(tasks, metric.weights, kwargs, client, progress)
-    merged = [database.merge_shards([results[k] for k, tt, _ in tasks if tt == t], metric.weights, radius,
+    merged = [design_atlas.merge_shards([results[k] for k, tt, _ in tasks if tt == t], metric.weights, radius,
                                     max_per_type) for t in types]
     return database.MotionDatabase.from_samples(merged, metric, radius, seed)

@@ -129,7 +129,7 @@ def find_gears(asm: Assembly, model, states0: np.ndarray, modules: dict | None =
     {gear: mm} fixes a module (a character's design gives it); otherwise each meshing group
     takes the first of ``MODULES`` that gives every gear in it an integer tooth count >= 8.
     Tooth phases are set along the meshing graph so that each pair engages at phase 0.
-    Returns ({name: Gear}, [(a, b)]).
+    Returns ({name: Gear}, [(a, b)], {name: pitch radius} of every gear, toothed or not).
     """
     warnings = warnings if warnings is not None else []
     on_shaft = {c.component for c in asm.all_connections() if isinstance(c, Fixed) and c.free_phase}
@@ -166,6 +166,10 @@ def find_gears(asm: Assembly, model, states0: np.ndarray, modules: dict | None =
             if all(abs(v - round(v)) < 1e-6 and round(v) >= 8 for v in z.values()):
                 break
         else:
+            if len(g) == 1:  # meshes with no spur gear (a non-circular pair's member): a toothless disc
+                warnings.append(f"gear {next(iter(g))}: no integer tooth count on modules {list(cands)} mm; "
+                                "made as a disc of its pitch radius plus one module")
+                continue
             raise FabricationError(f"gears {', '.join(sorted(g))}: pitch radii {[round(radius[n], 4) for n in sorted(g)]} "
                                    f"mm give no integer tooth count >= 8 on modules {list(cands)} mm")
         for n in g:
@@ -196,7 +200,7 @@ def find_gears(asm: Assembly, model, states0: np.ndarray, modules: dict | None =
                 gb.phase = float(wb - states0[ci[b], 5])
                 done.add(b)
                 queue.append(b)
-    return gears, mesh
+    return gears, mesh, radius
 
 
 def _rot(a: float) -> np.ndarray:
@@ -343,7 +347,7 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     from mechhw.fab.motion import placements
     from mechhw.fab.parts import WallSpec, build_parts, layer_stack
     from mechhw.fab.gears import spur_outline
-    from mechhw.fab.parts import GearShape
+    from mechhw.fab.parts import GearShape, OutlineShape
     from mechhw.files.assembly import dump_assembly
     from mechhw.files.atomic import write_all
     from mechhw.render.build import layers_png, parts_gif
@@ -356,16 +360,28 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     t0 = clock()
     src, polys, thick_in, modules, prof, n_mech = _load(path, log)
     prof = profile or prof
+    # a gap holds a pin's head under one layer and another pin's cap over the layer below, side by side in z
+    gap = prof.head_height * 2 + prof.axial_clearance * 3
+    if prof.layer_gap < gap:
+        prof = dataclasses.replace(prof, layer_gap=gap)
     warnings: list[str] = []
     sec["design"] = clock() - t0
 
     t = clock()
     asm = grounded_to_shafts(src)
+    polys = {n: v - _shift(src.component(n), asm.component(n)) for n, v in polys.items()}  # into the new frames
+    held = set(_fixed_names(asm))
+    polys_fixed = {n: polys.pop(n) for n in list(polys) if n in held}  # printed as plates above the stack
     tr = solver.simulate(asm, steps=STEPS)
     model = tr.model
-    gears, meshing = find_gears(asm, model, tr.states[0], modules, warnings)
+    gears, meshing, pitch = find_gears(asm, model, tr.states[0], modules, warnings)
     gshapes = {n: GearShape(spur_outline(g.module, g.teeth, prof, phase=g.phase), "O") for n, g in gears.items()}
-    tip = {n: (asm.component(n).points["O"][:2], g.radius + g.module) for n, g in gears.items()}
+    gshapes.update({n: OutlineShape(v) for n, v in polys.items() if n not in gshapes})  # character parts
+    mod = {n: gears[n].module if n in gears else (modules or {}).get(n, MODULES[-1]) for n in pitch}
+    tip = {n: (asm.component(n).points["O"][:2], r + mod[n]) for n, r in pitch.items()}
+    for n in pitch:
+        if n not in gears:
+            gshapes[n] = GearShape(outlines.circle((0.0, 0.0), tip[n][1], 4 * outlines.SEGMENTS), "O")
     links = {c.name: outlines.link_outline(np.array([v[:2] for v in c.points.values()]), 2 * prof.link_radius)
              for c in asm.components if c.points and c.name not in tip and c.name not in polys}
     outl = outlines.component_outlines(model, width=2 * prof.link_radius, gears=tip, polygons={**links, **polys})
@@ -407,6 +423,7 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
         disc = outlines.circle((0, 0), prof.bearing_radius + prof.link_margin, 64)
         hull = outlines.convex_hull((xy[:, None] + disc[None]).reshape(-1, 2))
         specs.append(WallSpec("bottom" if below else "top", hull, z, prof.link_thickness, xy))
+    specs += _body_plates(src, polys_fixed, thick_in, specs, top, prof)
     for s in plan.unsupported:
         warnings.append(f"support shaft '{s}' is unsupported: a moving part sweeps across it between its parts and every wall")
     sec["supports"] = clock() - t
@@ -440,7 +457,7 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     pins = [(p.name, float(p.thickness - prof.head_height), _span(p.name, layers)) for p in parts.parts
             if p.kind == "pin"]
     stats = {"driving_mechanisms": n_mech, "components": len(src.components),
-             "connections": len(src.all_connections()), "gears": len(gears), "parts": len(parts.parts)}
+             "connections": len(src.all_connections()), "gears": len(pitch), "parts": len(parts.parts)}
     res = BuildResult(src.name, placed, parts, res_nodes, stats, pins, plan, gears, meshing, warnings, volumes,
                       check_steps, sec, [])
     files[out / "design.toml"] = dump_assembly(placed).encode()
@@ -482,6 +499,40 @@ def _supports(col, swept, z: np.ndarray, thickness: np.ndarray, shaft_radius: fl
         reach = [support.reachable(grid, s) for s in shafts]
         walls = [k for k in (0, nz - 1) if any(k in r for r in reach)]
     return grid, support.plan(grid, shafts, walls)
+
+
+def _fixed_names(asm: Assembly) -> list[str]:
+    """Components held fixed (not on a shaft): the ground, a character's body."""
+    return [c.component for c in asm.all_connections() if isinstance(c, Fixed) and not c.free_phase]
+
+
+def _body_plates(src: Assembly, polys: dict, thick: dict, walls: list, top: float, prof) -> list:
+    """A fixed character part (the body) as a plate above the stack and its top wall, with a
+    bearing for every shaft that the top wall holds and that lies inside its outline."""
+    from mechhw.fab.motion import pose_matrices
+    from mechhw.fab.parts import WallSpec
+
+    shapely = require("shapely", "sat")
+    out = []
+    up = [w for w in walls if w.name == "top"]
+    z = (up[0].z + up[0].thickness if up else top) + prof.layer_gap
+    for n, v in polys.items():
+        c = src.component(n)
+        P = pose_matrices(np.concatenate([c.position, c.euler]))
+        world = v @ P[:2, :2].T + P[:2, 3]
+        ring = shapely.Polygon(world)
+        held = [xy for w in up for xy in np.asarray(w.bearings, float)
+                if ring.buffer(-(prof.bearing_radius + prof.min_wall)).contains(shapely.Point(xy))]
+        t = float(thick.get(n, prof.link_thickness))
+        out.append(WallSpec(n, world, z, t, np.array(held).reshape(-1, 2)))
+        z += t + prof.layer_gap
+    return out
+
+
+def _shift(old, new) -> np.ndarray:
+    """(2,) mm: how far ``grounded_to_shafts`` moved a component's local origin (old minus new points)."""
+    k = next(iter(old.points), None)
+    return (old.points[k] - new.points[k])[:2] if k is not None else np.zeros(2)
 
 
 def _shaft_xy(col, name: str) -> np.ndarray:

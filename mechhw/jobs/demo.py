@@ -1,6 +1,6 @@
 """`mechhw demo`: the main job end to end on bundled examples, offline, no hardware.
 
-Each stage writes into its own folder of ``out``: ``simulate/``, ``synthesize/``, ``drive/``.
+Each stage writes into its own folder of ``out``: ``simulate/``, ``synthesize/``, ``drive/``, ``build/``.
 """
 
 from __future__ import annotations
@@ -12,6 +12,11 @@ from pathlib import Path
 from mechhw.progress import stage
 
 __all__ = ["example", "run"]
+
+# the design `mechhw demo` builds: a bundled example of the checkout (none of the bundled characters
+# builds yet: their geared mechanisms put a crank pin closer to its gear's shaft than a pin and a
+# shaft can print)
+BUILD = Path(__file__).resolve().parents[2] / "configs" / "examples" / "geared_fivebar.toml"
 
 
 def example(name: str) -> Path:
@@ -48,5 +53,16 @@ def run(out, clock=time.perf_counter) -> int:
         res = drive(example("fourbar.toml"), servo, rpm=30.0, cycles=3, log=d / "run.csv")
         write_bytes(d / "run.png", run_plot(res))
         print("  " + res.summary() + f", plot {d / 'run.png'}")
+    with stage(f"build {BUILD.name} into printable parts, then drive the built design on the simulated servo"):
+        from mechhw.jobs.build import build_file
+
+        b = out / "build"
+        res = build_file(BUILD, b, check_steps=8, progress=lambda m: print("  " + m))
+        print("  " + res.summary())
+        print(f"  report {b / 'report.md'}, parts in {b / 'parts'}/, motion {b / 'motion.csv'}, "
+              f"animation {b / 'animation.gif'}")
+        run = drive(b / "design.toml", servo, rpm=30.0, cycles=1, log=b / "drive" / "run.csv")
+        write_bytes(b / "drive" / "run.png", run_plot(run))
+        print("  " + run.summary() + f", plot {b / 'drive' / 'run.png'}")
     print(f"demo done in {clock() - t0:.1f} s: outputs in {out}/")
     return 0

@@ -204,7 +204,9 @@ def open_device(cfg: DeviceConfig, traj: Trajectory | None = None, design=None) 
         elif design is not None and importlib.util.find_spec("mujoco") is not None:
             from mechhw.jobs.export import world_for_design
 
-            kw["plant"] = world_for_design(design)
+            # [sim] friction is the motor's (the servo applies it); the world takes the mechanism's
+            kw["plant"] = world_for_design(design, {k: v for k, v in cfg.sim.items()
+                                                    if k in ("backlash_deg", "binding", "torque_noise_Nm", "seed")})
         elif traj is not None:
             kw["plant"] = design_load(traj)
     return open_driver(cfg, **kw)

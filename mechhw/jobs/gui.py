@@ -245,13 +245,13 @@ def optimize_match(match, target, time_limit: float = 5.0, maxiter: int = 60, ou
     """Optimize one gallery match onto the target (m, 2) mm (Eq. 2 with IFT gradients,
     Gauss-Newton) and simulate the placed result."""
     from mechhw.design import mechanisms as mech
-    from mechhw.design.synthesis import optimize, place_assembly, type_problem
+    from mechhw.design.synthesis import optimize, param_type, place_assembly, type_problem
 
     mt = mech.get(match.type)
     build, feasible, lo, hi = type_problem(match.type)
     r = optimize(build, match.params, lo, hi, np.asarray(target, float), marker=mt.marker,
                  similarity=match.similarity, feasible=feasible, maxiter=maxiter, outer=outer, time_limit=time_limit,
-                 method="trf", progress=progress, cancel=cancel)
+                 method="trf", progress=progress, cancel=cancel, param_type=param_type(match.type))
     asm = place_assembly(mt.build(r.params), r.similarity, r.phase_shift)
     asm.name = f"synthesized_{match.type}"
     return Proposal(match.type, asm, scene_from_assembly(asm), r, mt.marker)

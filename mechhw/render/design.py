@@ -87,7 +87,7 @@ def design_png(design, tr) -> bytes:
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_title(f"{design.character.name}: {len(design.curves)} mechanisms, {len(design.gears)} gears, phase 0")
-    ax.legend(fontsize=6, loc="upper right")
+    ax.legend(fontsize=6, loc="best", framealpha=0.6)
     return png(fig)
 
 

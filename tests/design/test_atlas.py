@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from mechhw.design import curves as cv
+from mechhw.design import atlas as A
 from mechhw.design import database as D
 from mechhw.design.metric import default_metric
 
@@ -62,13 +63,13 @@ def test_shards_partition_the_box_and_have_their_own_streams():
     from mechhw.design import mechanisms as M
 
     mt = M.get(TYPES[0])
-    boxes = [D.shard_box(TYPES[0], j, 4) for j in range(4)]
+    boxes = [A.shard_box(TYPES[0], j, 4) for j in range(4)]
     assert boxes[0][0][0] == mt.lower[0] and boxes[-1][1][0] == mt.upper[0]
     for (lo1, hi1), (lo2, _) in zip(boxes, boxes[1:]):
         assert hi1[0] == lo2[0]
-    a = D.explore_shard(TYPES[0], 1, 4, W, max_curves=20, seed=0)
+    a = A.explore_shard(TYPES[0], 1, 4, W, max_curves=20, seed=0)
     assert np.all((a.params[:, 0] >= boxes[1][0][0]) & (a.params[:, 0] <= boxes[1][1][0]))
-    b = D.explore_shard(TYPES[0], 2, 4, W, max_curves=20, seed=0)
+    b = A.explore_shard(TYPES[0], 2, 4, W, max_curves=20, seed=0)
     assert not np.array_equal(a.params[:, 1:], b.params[:, 1:])
 
 

@@ -181,3 +181,64 @@ def test_process_pool_matches_serial():
     b = D.build(["geared_slider_r1", "geared_fivebar_r-2"], max_per_type=60, workers=2, seed=5)
     np.testing.assert_array_equal(a.params, b.params)
     np.testing.assert_array_equal(a.type_index, b.type_index)
+
+
+def test_memory_mapped_load_reads_the_same_database_without_copying(db, tmp_path):
+    path = tmp_path / "db.npz"
+    FD.save_database(db, path)
+    whole = FD.load_database(path)
+    mapped = FD.load_database(path, mmap=True)
+    for key in ("type_index", "params", "curves", "anchors", "weights"):
+        np.testing.assert_array_equal(getattr(mapped, key), getattr(whole, key))
+    for k in ("features", "points", "kappa", "l_max", "rotation"):
+        np.testing.assert_array_equal(getattr(mapped.shape, k), getattr(whole.shape, k))
+    assert mapped.types == whole.types and mapped.stats == whole.stats
+    # the big arrays are views of the file, not copies in memory
+    assert not mapped.curves.flags.owndata and not mapped.shape.points.flags.owndata
+    assert not mapped.curves.flags.writeable
+    x = db.curves[7][::2] * 1.4 + 3.0
+    assert [m.index for m in D.query(mapped, x, k=5)] == [m.index for m in D.query(whole, x, k=5)]
+    # a compact (compressed) file cannot be mapped: it is read whole, with the same result
+    FD.save_database(db, tmp_path / "small.npz", compact=True)
+    np.testing.assert_array_equal(FD.load_database(tmp_path / "small.npz", mmap=True).curves,
+                                  FD.load_database(tmp_path / "small.npz").curves)
+
+
+def test_a_truncated_file_is_bad_input_when_mapped(db, tmp_path):
+    from mechhw.errors import InputError
+
+    path = tmp_path / "db.npz"
+    FD.save_database(db, path)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError):
+        FD.load_database(path, mmap=True)
+
+
+def test_kd_tree_nearest_equals_the_brute_force_top_k():
+    """The indexed query (k-d tree over the lower-bound coordinates) against the exact distances
+    to every stored curve (``curves.distances(exact=True)``), and its bound coordinates against
+    ``curves.lower_bounds``."""
+    from scipy.spatial import cKDTree
+
+    from mechhw.design import atlas as A
+
+    rng = np.random.default_rng(11)
+    parts = []
+    for name in ("geared_fivebar_r-1", "geared_slider_r1", "fourbar"):
+        mt = M.get(name)
+        c = mt.trace_batch(mt.sample(rng, 700), np.arange(96) / 96)[..., :2]
+        parts.append(c)
+    c = np.concatenate(parts)
+    d = cv.describe(c, c.mean(1))
+    tree = cKDTree(A.bound_coords(d, W))
+    for j in range(6):
+        x = c[rng.integers(len(c))] * 1.3 + rng.normal(0, 0.4, (96, 2))
+        q = cv.describe(x, x.mean(0))
+        phi = A.bound_coords(q, W)[0]
+        np.testing.assert_allclose(((A.bound_coords(d, W) - phi) ** 2).sum(1), cv.lower_bounds(q, d, W),
+                                   rtol=1e-9, atol=1e-12)
+        idx, dist = A.nearest(q, d, W, k=5, index=tree)
+        full = cv.distances(q, d, W, exact=True)
+        np.testing.assert_allclose(dist, np.sort(full)[:5], rtol=1e-9)
+        np.testing.assert_array_equal(np.sort(idx), np.sort(np.argsort(full)[:5]))

@@ -5,7 +5,6 @@ traced by known mechanisms (re-synthesis must find them again), the placed assem
 simulated by the solver.
 """
 
-import time
 
 import numpy as np
 import pytest
@@ -156,13 +155,12 @@ def test_3d_target_with_tilt_parameters_converges():
     p0 = p_true + np.array([1.0, -2, 2, -2, 2, -2, 0.15, 0.1])
     lo = np.array([5, 20, 20, 25, -30, -30, -np.pi, -np.pi / 2])
     hi = np.array([20, 50, 45, 60, 30, 30, np.pi, np.pi / 2])
-    t = time.perf_counter()
     r = S.optimize(build3d, p0, lo, hi, target, timing=True, phases=ph, transform=False, maxiter=60, outer=2)
     span = np.ptp(target, axis=0).max()
     assert r.rms0 > 0.05 * span
     assert r.max_error < 1e-3 * span
     np.testing.assert_allclose(r.params, p_true, atol=1e-2)
-    assert time.perf_counter() - t < 60
+    assert r.evaluations < 100  # solves, not seconds: the machine's load does not enter (54 today)
 
 
 @pytest.mark.parametrize("name", ["geared_fivebar_r-1", "geared_slider_r2", "jansen"])

@@ -1,4 +1,10 @@
-"""DynamixelDriver (real dynamixel-sdk) against the simulated servo, with injected faults."""
+"""DynamixelDriver (real dynamixel-sdk) against the simulated servo, with injected faults.
+
+Motion tests run driver and simulator on one ``VirtualClock`` (``port = "sim"``: the SDK's
+bytes answered in the driver's thread, in simulated time), so their results do not depend
+on how busy the machine is. Transport-fault tests go through a pty and a fault proxy in
+real time, as a real adapter would.
+"""
 
 import csv
 import time
@@ -11,22 +17,22 @@ import pytest
 pytest.importorskip("dynamixel_sdk")
 
 from mechhw.drivers import open_driver  # noqa: E402
-from mechhw.drivers.base import DeviceConfig  # noqa: E402
+from mechhw.drivers.base import DeviceConfig, VirtualClock  # noqa: E402
 from mechhw.drivers.dynamixel import DynamixelDriver, PositionUnwrapper  # noqa: E402
 from mechhw.drivers.sim.dxl_server import start_sim  # noqa: E402
 from mechhw.drivers.sim.motor import constant_load  # noqa: E402
 from mechhw.errors import DeviceError, DeviceFault, DeviceTimeout, InputError, PortLost  # noqa: E402
 from mechhw.files.device import config_from_dict, load_device_config  # noqa: E402
 from tests.fakes.dxl_proxy import DxlFaultProxy  # noqa: E402
-from tests.fakes.load import load_factor  # noqa: E402
 
 TOL_REV = 0.5 / 360.0
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def sim_config(**kw) -> DeviceConfig:
-    # retries 5 (timeouts doubling from 3.3 ms, ~0.4 s in all): this shared machine can
-    # stall a thread for 100+ ms; the fault tests below inject faults far beyond that
+    # retries 5 (timeouts doubling from 3.3 ms, ~0.4 s in all): the real-time tests through a
+    # pty share a busy machine that can stall a thread for 100+ ms; the faults they inject
+    # are far beyond that
     opts = {"id": 1, "model": "XM430-W350", "retries": 5}
     opts.update(kw.pop("options", {}))
     base = dict(name="sim-test", kind="dynamixel", port="sim", baud=1_000_000, max_rpm=40.0, max_accel=2.0,
@@ -52,9 +58,14 @@ def tracking_error_rev(samples, sched):
     return want - np.array([s.phase for _, _, s in samples])
 
 
+def virtual_driver(**kw) -> DynamixelDriver:
+    """A driver on the in-process simulator, both in simulated time."""
+    return DynamixelDriver(sim_config(**kw), clock=VirtualClock())
+
+
 @pytest.fixture
 def sim_driver():
-    d = DynamixelDriver(sim_config())
+    d = virtual_driver()
     yield d
     d.close()
 
@@ -201,18 +212,16 @@ def test_follows_30_rpm_schedule(sim_driver, tmp_path):
     samples = sim_driver.run_schedule(sched, log_path=log)
     # at 30 rpm (from 1.0 s on; the ramp ends at 0.5 s): the brief's <= 0.5 deg RMS
     err = true_tracking_error_rev(servo, samples, sched, t_from=1.0)
-    assert len(err) > 600 / load_factor()  # the simulator advanced every 2-3 ms (less often when loaded)
+    assert len(err) >= 2.0 * 100  # the physics advanced at least once per 10 ms tick
     rms_deg = float(np.sqrt(np.mean(err**2)) * 360)
     assert rms_deg <= 0.5, f"RMS phase error at 30 rpm {rms_deg:.3f} deg"
-    # whole run including the 1 rev/s^2 ramp: typically ~0.1 deg RMS, but a host stall of
-    # ~100 ms mid-ramp (seen on this shared machine) holds a stale speed and costs a few
-    # degrees until max_accel lets the servo catch up; bound the typical error instead
+    # whole run including the 1 rev/s^2 ramp
     whole = true_tracking_error_rev(servo, samples, sched)
     assert float(np.median(np.abs(whole)) * 360) <= 0.25
     # the driver's own view (schedule at each sampling instant - measured) agrees
     seen = tracking_error_rev(samples, sched)
     assert float(np.median(np.abs(seen)) * 360) <= 0.25
-    assert len(samples) >= 0.8 * 3.0 * 100  # close to 100 Hz
+    assert len(samples) >= 3.0 * 100  # every 10 ms tick of the 3 s, in simulated time
     assert samples[-1][2].velocity_rps == pytest.approx(0.5, abs=0.02)
     rows = list(csv.DictReader(open(log)))
     assert len(rows) == len(samples)
@@ -232,7 +241,7 @@ def test_move_to_and_home(sim_driver):
 
 
 def test_direction_and_ratio_map_to_the_servo():
-    d = DynamixelDriver(sim_config(ratio=2.0, direction=-1, max_rpm=20.0))
+    d = virtual_driver(ratio=2.0, direction=-1, max_rpm=20.0)
     try:
         d.move_to(0.25, 0.25)
         servo = d.sim.servos[0]
@@ -244,17 +253,17 @@ def test_direction_and_ratio_map_to_the_servo():
 
 
 def test_overload_is_a_device_fault_with_torque_off_and_log_kept(tmp_path):
-    d = DynamixelDriver(sim_config(options={"sim_overload_s": 0.3}))
+    d = virtual_driver(options={"sim_overload_s": 0.3})
     servo = d.sim.servos[0]
     jam = {}
     sampled = []
 
     def jam_it(t, s):
-        sampled.append(s.time_s)  # sampling instants, on the monotonic clock the simulator runs on
+        sampled.append(s.time_s)  # sampling instants, on the clock the simulator runs on
         if t > 0.5 and not jam:
             with servo.lock:
-                # the jam acts from the servo's own time on (its thread may lag the host's);
-                # the leaky overload timer may hold some time already (torque peaks of the ramp)
+                # the jam acts from the servo's own time on (its physics is stepped up to the
+                # last request or sleep); the leaky overload timer may hold some time already
                 jam["t"], jam["held"] = servo.t, servo.overload.acc
                 jam_at = s.phase
                 servo.set_load(lambda ph, sp: 2000.0 * (ph - jam_at))  # crank jammed: a stiff stop
@@ -270,7 +279,7 @@ def test_overload_is_a_device_fault_with_torque_off_and_log_kept(tmp_path):
         # overload needs 0.3 s of torque above the limit, less what the timer held at the jam,
         # in the servo's time (plus the time the torque takes to rise past the limit). The fault
         # surfaces on the read after the trip, so the last row precedes the earliest trip by at
-        # most one sampling interval: 10 ms, or the longest recent gap where the host stalled
+        # most one sampling interval (10 ms)
         held = jam["held"]
         assert held < 0.3
         earliest = jam["t"] + (0.3 - held)
@@ -290,14 +299,14 @@ def test_overload_is_a_device_fault_with_torque_off_and_log_kept(tmp_path):
 
 
 def settled_phase(d, timeout=3.0):
-    """Crank phase once 6 readings over 100 ms agree to one encoder tick."""
-    deadline = time.monotonic() + timeout
+    """Crank phase once 6 readings over 100 ms (on the driver's clock) agree to one encoder tick."""
+    deadline = d.clock.now() + timeout
     window = []
-    while time.monotonic() < deadline:
+    while d.clock.now() < deadline:
         window = (window + [d.telemetry().phase])[-6:]
         if len(window) == 6 and max(window) - min(window) < 1 / 4096:
             return window[-1]
-        time.sleep(0.02)
+        d.clock.sleep(0.02)
     raise AssertionError("crank did not come to rest")
 
 
@@ -356,21 +365,23 @@ def test_port_vanishing_mid_run_is_port_lost_and_watchdog_stops_servo(proxied):
 
     with pytest.raises(PortLost, match="sim-test"):
         d.run_schedule(ramp_schedule(duration=3.0), on_sample=pull)
-    # the host can no longer reach the servo; its bus watchdog (200 ms) stops it
+    # the host can no longer reach the servo; its bus watchdog (200 ms) stops it. The pty
+    # server steps the physics when its thread runs: bring it to now however busy the host is
     time.sleep(0.5)
+    servo.advance(time.monotonic())
     assert servo.get("Bus Watchdog") == 255
     assert abs(servo.get("Present Velocity")) <= 1
 
 
 def test_watchdog_stops_servo_when_host_goes_silent():
-    d = DynamixelDriver(sim_config(options={"watchdog_ms": 100}))
+    d = virtual_driver(options={"watchdog_ms": 100})
     servo = d.sim.servos[0]
     seen = {}
 
     def freeze(t, s):
         if t > 0.5 and "v" not in seen:
             seen["moving"] = servo.get("Present Velocity")
-            time.sleep(0.4)  # the host hangs (on the bus thread): nothing is sent
+            d.clock.sleep(0.4)  # the host hangs (on the bus thread) for 0.4 s: nothing is sent
             seen["v"] = servo.get("Present Velocity")
             seen["wd"] = servo.get("Bus Watchdog")
 
@@ -384,7 +395,7 @@ def test_watchdog_stops_servo_when_host_goes_silent():
 
 
 def test_xl430_torque_from_present_load():
-    d = DynamixelDriver(sim_config(max_rpm=40.0, options={"model": "XL430-W250"}))
+    d = virtual_driver(max_rpm=40.0, options={"model": "XL430-W250"})
     try:
         d.sim.servos[0].set_load(constant_load(0.5))
         d.run_schedule(ramp_schedule(duration=1.0))

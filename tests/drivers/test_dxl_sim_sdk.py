@@ -1,4 +1,10 @@
-"""The unmodified dynamixel-sdk talking to the simulated servos over a pty."""
+"""The unmodified dynamixel-sdk talking to the simulated servos over a pty.
+
+The servos are served by `mechhw sim dxl` in its own process, as users run it: the SDK
+busy-polls its port, and a simulator thread in this process would wait for the GIL. Two
+tests that need a bus of their own and time nothing use the in-process direct link on a
+simulated clock instead (the SDK's unmodified PacketHandler, mechhw's PortHandler).
+"""
 
 import math
 import time
@@ -7,9 +13,12 @@ import pytest
 
 sdk = pytest.importorskip("dynamixel_sdk")
 
+from mechhw.drivers.base import VirtualClock  # noqa: E402
 from mechhw.drivers.dynamixel import protocol as P  # noqa: E402
-from mechhw.drivers.sim.dxl_server import start_sim  # noqa: E402
-from mechhw.drivers.sim.servo import HW_OVERLOAD  # noqa: E402
+from mechhw.drivers.dynamixel.port import make_port_handler  # noqa: E402
+from mechhw.drivers.sim.dxl_server import direct_sim  # noqa: E402
+from mechhw.drivers.sim.servo import HW_VOLTAGE  # noqa: E402
+from tests.fakes.dxl_process import DxlSimProcess  # noqa: E402
 from tests.fakes.load import load_factor  # noqa: E402
 
 OK = sdk.COMM_SUCCESS
@@ -23,7 +32,7 @@ class RetryingPacketHandler:
     protocol behaviour; every reply that does arrive is still checked exactly.
     """
 
-    RETRY = ("read", "write1", "write2", "write4", "ping", "writeTxRx", "regWriteTxRx", "reboot")
+    RETRY = ("read", "write1", "write2", "write4", "ping", "writeTxRx", "regWriteTxRx", "reboot", "factoryReset")
 
     def __init__(self):
         self._ph = sdk.PacketHandler(2.0)
@@ -57,16 +66,47 @@ def group_txrx(group, port):
     return result
 
 
-@pytest.fixture
-def bus():
-    srv = start_sim("XM430-W350", ids=(1, 2), baud=1_000_000)
-    port = sdk.PortHandler(srv.port)
+def open_port(path):
+    port = sdk.PortHandler(path)
     assert port.openPort()
     assert port.setBaudRate(1_000_000)
-    yield srv, port, RetryingPacketHandler()
+    return port
+
+
+@pytest.fixture(scope="module")
+def server():
+    srv = DxlSimProcess("--id", "1", "--id", "2")
+    yield srv
+    assert srv.close() == 0, srv.stderr
+
+
+@pytest.fixture
+def bus(server):
+    """XM430s with IDs 1 and 2 at 1 Mbps, every item at its factory value."""
+    port = open_port(server.port)
+    ph = RetryingPacketHandler()
+    assert ph.write1ByteTxOnly(port, P.BROADCAST_ID, 68, 2) == OK  # Status Return Level: answer all
+    assert ph.write1ByteTxOnly(port, P.BROADCAST_ID, 64, 0) == OK  # torque off: EEPROM writable
+    for dxl_id in (1, 2):
+        assert ph.factoryReset(port, dxl_id, 0x02) == (OK, 0)  # all but ID and baud
+    yield server, port, ph
     port.closePort()
-    srv.close()
-    assert srv.error is None
+
+
+def direct_port(model, ids):
+    """A PortHandler on an in-process bus of its own, driver and servos in simulated time."""
+    link = direct_sim(model, ids=ids, clock=VirtualClock())
+    port = make_port_handler(sdk, "sim", 1_000_000, 0.0, 0.002, clock=link.clock, link=link)
+    assert port.openPort()
+    return link, port
+
+
+@pytest.fixture
+def own_bus():
+    """Like ``bus`` on a bus of its own, for a test that leaves it unusable."""
+    link, port = direct_port("XM430-W350", (1, 2))
+    yield link, port, sdk.PacketHandler(2.0)
+    port.closePort()
 
 
 def test_ping_returns_model_number(bus):
@@ -77,13 +117,9 @@ def test_ping_returns_model_number(bus):
 
 
 def test_xl430_model_number():
-    with start_sim("XL430-W250", ids=(5,)) as srv:
-        port = sdk.PortHandler(srv.port)
-        port.openPort()
-        try:
-            assert sdk.PacketHandler(2.0).ping(port, 5)[:2] == (1060, OK)
-        finally:
-            port.closePort()
+    link, port = direct_port("XL430-W250", (5,))
+    assert sdk.PacketHandler(2.0).ping(port, 5) == (1060, OK, 0)
+    port.closePort()
 
 
 def test_read_write_items(bus):
@@ -172,37 +208,38 @@ def test_action_without_reg_write_is_instruction_error(bus):
 
 
 def test_reboot_clears_hardware_error(bus):
+    """A supply outside Min/Max Voltage Limit (made a shutdown cause) latches until REBOOT."""
     srv, port, ph = bus
-    servo = srv.servos[0]
     assert ph.write1ByteTxRx(port, 1, 11, 1) == (OK, 0)
-    assert ph.write1ByteTxRx(port, 1, 64, 1) == (OK, 0)
-    with servo.lock:
-        servo.hw_error |= HW_OVERLOAD  # as if the overload monitor tripped
-        servo.advance(servo.t + 0.001)
+    assert ph.write1ByteTxRx(port, 1, 63, 0x35) == (OK, 0)  # Shutdown: the default 0x34 + input voltage
+    assert ph.write2ByteTxRx(port, 1, 32, 100) == (OK, 0)  # Max Voltage Limit 10.0 V < the 12 V supply
+    time.sleep(0.01)  # a few physics steps see it
     value, result, err = ph.read1ByteTxRx(port, 1, 70)
-    assert result == OK and value == HW_OVERLOAD and err & P.ERR_ALERT
-    assert ph.read1ByteTxRx(port, 1, 64)[0] == 0  # protective shutdown removed torque
+    assert result == OK and value == HW_VOLTAGE and err & P.ERR_ALERT
     assert ph.write1ByteTxRx(port, 1, 64, 1)[0] == OK
-    assert ph.read1ByteTxRx(port, 1, 64)[0] == 0  # cannot re-enable without REBOOT
+    assert ph.read1ByteTxRx(port, 1, 64)[0] == 0  # cannot enable torque without REBOOT
+    assert ph.write2ByteTxRx(port, 1, 32, 160)[0] == OK  # the limit fixed: the error stays latched
+    time.sleep(0.01)
+    value, result, err = ph.read1ByteTxRx(port, 1, 70)
+    assert result == OK and value == HW_VOLTAGE and err & P.ERR_ALERT
     assert ph.reboot(port, 1)[0] == OK
     value, result, err = ph.read1ByteTxRx(port, 1, 70)
     assert (value, result, err) == (0, OK, 0)
     assert ph.read1ByteTxRx(port, 1, 11)[0] == 1  # EEPROM kept across reboot
+    assert ph.read1ByteTxRx(port, 1, 63)[0] == 0x35
     assert ph.write1ByteTxRx(port, 1, 64, 1) == (OK, 0)
     assert ph.read1ByteTxRx(port, 1, 64)[0] == 1
 
 
-def test_factory_reset_except_id_and_baud(bus):
-    srv, port, ph = bus
+def test_factory_reset_except_id_and_baud(own_bus):
+    link, port, ph = own_bus  # answered at once, on the link's own clock
     assert ph.write1ByteTxRx(port, 2, 9, 0) == (OK, 0)
     assert ph.write4ByteTxRx(port, 2, 44, 100) == (OK, 0)
     assert ph.factoryReset(port, 2, 0x02) == (OK, 0)
-    time.sleep(0.01)
     assert ph.read1ByteTxRx(port, 2, 9)[0] == 250
     assert ph.read4ByteTxRx(port, 2, 44)[0] == 200
     # a full reset returns the servo to ID 1 at 57600 baud: it no longer answers here
     assert ph.factoryReset(port, 2, 0xFF) == (OK, 0)
-    time.sleep(0.01)
     assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT
 
 
@@ -245,17 +282,20 @@ def test_status_return_level_zero_answers_ping_only(bus):
 
 
 def test_reply_waits_for_wire_time_and_return_delay(bus):
-    """At 1 Mbps a 4-byte read is 14 + 15 bytes on the wire; Return Delay 250 adds 500 µs."""
+    """At 1 Mbps a 4-byte read is 14 + 15 bytes on the wire; Return Delay 250 adds 500 µs.
+
+    Servo 1 keeps the default Return Delay Time 250 (500 µs), servo 2 gets 0; reads of the
+    two alternate, so both see the same host load, and load only ever adds time: the
+    minimum of each is its wire time plus the fixed pty round trip.
+    """
     srv, port, ph = bus
-    def best_read_s():  # load on the host only ever adds time: take the minimum
-        ts = []
-        for _ in range(60):
+    assert ph.write1ByteTxRx(port, 2, 9, 0) == (OK, 0)
+    best = {1: math.inf, 2: math.inf}
+    for _ in range(100):
+        for dxl_id in (1, 2):
             t = time.perf_counter()
-            assert ph.read4ByteTxRx(port, 1, 132)[1] == OK
-            ts.append(time.perf_counter() - t)
-        return min(ts)
-    slow = best_read_s()  # default Return Delay Time 250 -> 500 µs
-    assert ph.write1ByteTxRx(port, 1, 9, 0) == (OK, 0)
-    fast = best_read_s()
+            assert ph.read4ByteTxRx(port, dxl_id, 132)[1] == OK
+            best[dxl_id] = min(best[dxl_id], time.perf_counter() - t)
+    slow, fast = best[1], best[2]
     assert fast >= 29 * 10 / 1e6
     assert slow - fast == pytest.approx(500e-6, abs=350e-6)

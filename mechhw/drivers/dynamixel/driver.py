@@ -19,13 +19,15 @@ Acceleration (from ``max_accel``) do the rest.
 Options: the ``[options]`` table, parsed once into ``options.DynamixelOptions`` (the
 defaults and units are there). The port goes through ``drivers.transport``: a device
 path, a pty, a pyserial URL (``socket://host:port``), or ``"sim"`` for the bundled
-simulator in-process, which turns the crank plant handed in at open (``plant=``).
+simulator in-process (``sim.dxl_server.DxlDirectLink``: the SDK's bytes answered in the
+driver's own thread), which turns the crank plant handed in at open (``plant=``). Every
+wait, timeout and time stamp is on the driver's ``clock``; with ``port = "sim"`` it may be
+a ``base.VirtualClock``, so driver and simulator run in simulated time.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from typing import Any
 
 from mechhw.drivers import transport
@@ -50,11 +52,16 @@ class DynamixelDriver(CrankDriver):
 
     parse_options = staticmethod(parse_options)
 
-    def __init__(self, config: DeviceConfig, *, plant=None):
+    def __init__(self, config: DeviceConfig, *, plant=None, clock=None):
         """``plant``: what the simulated servo turns (``port = "sim"`` only): a
-        ``sim.plant.CrankPlant`` or a ``load(phase_rev, speed_rps)`` callable, N m at the crank."""
+        ``sim.plant.CrankPlant`` or a ``load(phase_rev, speed_rps)`` callable, N m at the crank.
+        ``clock``: the time of every wait, timeout and time stamp (``base.WallClock`` by
+        default); a ``base.VirtualClock`` (``port = "sim"`` only) runs driver and simulator
+        in simulated time."""
         o: DynamixelOptions = parse_options(config.options, config.source)
         sim = transport.is_sim(config.port)
+        if clock is not None and hasattr(clock, "listen") and not sim:
+            raise InputError(config.source, "port", 'a simulated clock needs port = "sim"')
         for key in ("load", "sim_overload_s"):
             if getattr(o, key) is not None and not sim:
                 raise InputError(config.source, f"options.{key}", 'only meaningful with port = "sim"')
@@ -88,7 +95,7 @@ class DynamixelDriver(CrankDriver):
         self._v_cmd = 0.0
         self._watchdog_on = False
         self._shutdown = 0x34  # Shutdown item default: overheat, electrical shock, overload
-        super().__init__(config)
+        super().__init__(config, clock)
 
     # ----- helpers: units ------------------------------------------------------------------
     @property
@@ -149,7 +156,7 @@ class DynamixelDriver(CrankDriver):
                 raise PortLost(self.name, f"{what}: port {self.port.port_name} lost: {e}") from e
             if result in (sdk.COMM_RX_TIMEOUT, sdk.COMM_RX_CORRUPT) and k + 1 < attempts:
                 self.retry_count += 1
-                time.sleep(self._timeout_ms() * self.port.timeout_scale / 1000.0)  # let a late reply drain
+                self.clock.sleep(self._timeout_ms() * self.port.timeout_scale / 1000.0)  # let a late reply drain
                 self._clear_port()
                 self.port.timeout_scale *= 2.0  # a busy host: give the next attempt longer
                 continue
@@ -224,7 +231,8 @@ class DynamixelDriver(CrankDriver):
         else:
             lat = self._latency_opt if self._latency_opt is not None else usb_latency_ms(cfg.port)
             self._latency_s = (16.0 if lat is None and "ttyUSB" in cfg.port else (lat or 0.0)) / 1000.0
-        self.port = make_port_handler(sdk, port_name, cfg.baud, self._latency_s, self._margin_s, self.name, cfg.source)
+        self.port = make_port_handler(sdk, port_name, cfg.baud, self._latency_s, self._margin_s, self.name, cfg.source,
+                                      clock=self.clock, link=self.sim)
         self.packet = sdk.PacketHandler(2.0)
         try:
             ok = self.port.openPort()
@@ -244,7 +252,7 @@ class DynamixelDriver(CrankDriver):
             raise
 
     def _start_sim(self):
-        from mechhw.drivers.sim.dxl_server import start_sim
+        from mechhw.drivers.sim.dxl_server import direct_sim
         from mechhw.drivers.sim.servo import ServoParams
 
         o = self.options
@@ -254,10 +262,18 @@ class DynamixelDriver(CrankDriver):
                              "a load file is read by `mechhw drive` / `mechhw bench`; a script passes the load "
                              "itself: open_driver(config, plant=load)")
         params = ServoParams()
+        sim = self.config.sim
+        if "coulomb_friction_Nm" in sim or "viscous_friction_Nm_s" in sim:
+            from mechhw.drivers.sim.motor import Friction
+
+            params.friction = Friction(sim.get("coulomb_friction_Nm", params.friction.coulomb_Nm),
+                                       sim.get("viscous_friction_Nm_s", params.friction.viscous_Nms))
+        params.zero_offset_rad = math.radians(sim.get("zero_offset_deg", 0.0))
+        params.torque_constant_Nm_per_A = sim.get("torque_constant_Nm_per_A")
         if o.sim_overload_s is not None:
             params.overload_time_s = o.sim_overload_s
-        return start_sim(self.model.name, ids=(self.dxl_id,), baud=self.config.baud, load=plant,
-                         ratio=self.config.ratio, direction=self.config.direction, params=params)
+        return direct_sim(self.model.name, ids=(self.dxl_id,), baud=self.config.baud, load=plant, clock=self.clock,
+                          ratio=self.config.ratio, direction=self.config.direction, params=params)
 
     def _setup(self) -> None:
         sdk = self._sdk
@@ -339,7 +355,7 @@ class DynamixelDriver(CrankDriver):
         g = self._sync_read
 
         def txrx():
-            self._t_req = time.monotonic()  # the servo samples when the request arrives
+            self._t_req = self.clock.now()  # the servo samples when the request arrives
             return None, g.txRxPacket(), 0
 
         self._io("sync read 126-135", txrx)
@@ -451,13 +467,13 @@ class DynamixelDriver(CrankDriver):
         self._write("Torque Enable", 0, retry=False)
 
     def _stop(self) -> None:
-        deadline = time.monotonic() + 1.0 + abs(self._v_cmd) / max(self.config.max_accel, 1e-3)
+        deadline = self.clock.now() + 1.0 + abs(self._v_cmd) / max(self.config.max_accel, 1e-3)
         self._set_velocity(0.0)
-        while time.monotonic() < deadline:
+        while self.clock.now() < deadline:
             st = self._read_block()
             if abs(st["vel"]) <= 1:
                 break
-            time.sleep(0.005)
+            self.clock.sleep(0.005)
         self._watchdog(False)
 
     def _command(self, phase: float, velocity_rps: float) -> None:
@@ -467,7 +483,7 @@ class DynamixelDriver(CrankDriver):
         led by ``lead_s`` (half a tick of zero-order hold + the servo's velocity-loop lag,
         ~10 ms) so ramps are followed without a steady lag; the result is clamped to max_rpm.
         """
-        t_tick = time.monotonic()
+        t_tick = self.clock.now()
         st = self._read_block()
         self._fresh = True  # the poll that follows in the same tick reuses this read
         if st["alert"]:
@@ -513,7 +529,7 @@ class DynamixelDriver(CrankDriver):
         tol = 0.5 / 360.0
         st = self._read_block()
         dist0 = abs(phase - self._crank_phase(st["ticks"]))
-        deadline = time.monotonic() + 3.0 + 2.0 * dist0 / max(vmax, 1e-3) + vmax / max(a, 1e-3)
+        deadline = self.clock.now() + 3.0 + 2.0 * dist0 / max(vmax, 1e-3) + vmax / max(a, 1e-3)
         settled = 0
         try:
             while True:
@@ -529,10 +545,10 @@ class DynamixelDriver(CrankDriver):
                     settled = 0
                 v = min(vmax, math.sqrt(2 * a * abs(err)) * 0.8, 4.0 * abs(err))
                 self._set_velocity(math.copysign(v, err))
-                if time.monotonic() > deadline:
+                if self.clock.now() > deadline:
                     raise DeviceTimeout(self.name, f"move to phase {phase:.4f} did not settle "
                                                    f"(error {err * 360:.2f} deg)")
-                time.sleep(0.005)
+                self.clock.sleep(0.005)
         finally:
             try:
                 self._set_velocity(0.0)
@@ -562,13 +578,13 @@ class DynamixelDriver(CrankDriver):
             self._io("reboot", lambda: (None, *self.packet.reboot(self.port, self.dxl_id)), retry=False, alert_ok=True)
         except DeviceTimeout:
             pass  # the status reply may be lost while it restarts: the pings below tell
-        deadline = time.monotonic() + 1.0
+        deadline = self.clock.now() + 1.0
         while True:  # the servo is deaf while it restarts
-            time.sleep(0.01)
+            self.clock.sleep(0.01)
             n, result, _ = self.packet.ping(self.port, self.dxl_id)
             if result == self._sdk.COMM_SUCCESS:
                 break
-            if time.monotonic() > deadline:
+            if self.clock.now() > deadline:
                 raise DeviceTimeout(self.name, "servo did not come back after REBOOT")
         self._watchdog_on = False
         self._write("Operating Mode", T.MODE_VELOCITY)

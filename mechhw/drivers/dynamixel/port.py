@@ -43,13 +43,20 @@ PORT_ERRORS = _port_errors()
 
 
 def make_port_handler(sdk, name: str, baud: int, latency_s: float, margin_s: float, device: str = "dynamixel",
-                      source: str = "<config>"):
+                      source: str = "<config>", clock=None, link=None):
     """A PortHandler whose packet timeout is computed from the baud rate, not a 34 ms floor.
 
     Timeout = wire time of the expected reply plus a request allowance
-    (``(n + 20) * 10 / baud``) + 2 × USB latency + margin. ``readPort`` waits on
-    ``select`` instead of busy-polling the SDK's ``timeout=0`` port.
+    (``(n + 20) * 10 / baud``) + 2 × USB latency + margin, measured on ``clock``
+    (``now()`` s, ``sleep(s)``; default the wall clock). ``readPort`` waits on ``select``
+    instead of busy-polling the SDK's ``timeout=0`` port. ``link``: a port object to use
+    instead of opening ``name`` (the in-process simulator's ``DxlDirectLink``); its
+    ``due_in()`` tells how long to wait for the next reply byte.
     """
+    if clock is None:
+        from mechhw.drivers.base import WallClock
+
+        clock = WallClock()
 
     class TimedPortHandler(sdk.PortHandler):
         timeout_scale = 1.0  # raised by the driver while retrying
@@ -60,7 +67,7 @@ def make_port_handler(sdk, name: str, baud: int, latency_s: float, margin_s: flo
             self.packet_timeout = 1000.0 * t * self.timeout_scale
 
         def getCurrentTime(self):
-            return time.monotonic() * 1000.0
+            return clock.now() * 1000.0
 
         def readPort(self, length):
             data = self.ser.read(length)
@@ -68,19 +75,29 @@ def make_port_handler(sdk, name: str, baud: int, latency_s: float, margin_s: flo
                 return data
             rest = (self.packet_timeout - self.getTimeSinceStart()) / 1000.0
             if rest > 0:
-                try:
-                    fd = self.ser.fileno()
-                except Exception:  # loop:// and other handlers without a descriptor
-                    time.sleep(min(rest, 0.0005))
+                due_in = getattr(self.ser, "due_in", None)
+                if due_in is not None:  # a direct link: the next byte's due time is known
+                    wait = due_in()
+                    clock.sleep(rest if wait is None else min(rest, wait))
                 else:
-                    select.select([fd], [], [], min(rest, 0.005))
+                    try:
+                        fd = self.ser.fileno()
+                    except Exception:  # loop:// and other handlers without a descriptor
+                        time.sleep(min(rest, 0.0005))
+                    else:
+                        select.select([fd], [], [], min(rest, 0.005))
                 data = self.ser.read(length)
             return data
 
         def setupPort(self, cflag_baud):
             if self.is_open:
                 self.closePort()
-            self.ser = transport.open_port(self.port_name, self.baudrate, timeout=0, device=device, source=source)
+            if link is not None:
+                link.open()
+                self.ser = link
+            else:
+                self.ser = transport.open_port(self.port_name, self.baudrate, timeout=0, device=device,
+                                               source=source)
             self.is_open = True
             self.ser.reset_input_buffer()
             self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0

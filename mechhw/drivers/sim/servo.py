@@ -45,6 +45,8 @@ class ServoParams:
     vel_bandwidth: float = 3.0  # velocity P gain = vel_bandwidth * Ke at the default gain item
     vel_integral_time: float = 0.02  # s, at the default I gain item
     pos_gain: float = 40.0  # 1/s at the default Position P Gain
+    zero_offset_rad: float = 0.0  # crank angle the encoder reads at the mechanism's phase 0 ([sim] zero_offset_deg)
+    torque_constant_Nm_per_A: float | None = None  # true Kt at the output shaft; None: from the datasheet
 
 
 class ServoSim:
@@ -61,6 +63,8 @@ class ServoSim:
         self.model = T.model_by_name(model) if isinstance(model, str) else model
         self.params = params or ServoParams()
         self.motor = DCMotor.from_spec(self.model.spec)
+        if self.params.torque_constant_Nm_per_A is not None:
+            self.motor.Kt = float(self.params.torque_constant_Nm_per_A)
         self.ratio, self.direction = float(ratio), int(direction)
         self._s = self.direction * self.ratio  # shaft angle = s * crank angle
         self.plant: CrankPlant = as_plant(plant)
@@ -87,11 +91,11 @@ class ServoSim:
     @property
     def theta(self) -> float:
         """Output shaft angle, rad (continuous, physical)."""
-        return self._s * self.plant.q
+        return self._s * (self.plant.q + self.params.zero_offset_rad)
 
     @theta.setter
     def theta(self, rad: float) -> None:
-        self.plant.q = rad / self._s
+        self.plant.q = rad / self._s - self.params.zero_offset_rad
 
     @property
     def w(self) -> float:

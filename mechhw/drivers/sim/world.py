@@ -142,6 +142,7 @@ class World:
         self._base_damping = m.dof_damping.copy()
         self._base_friction = m.dof_frictionloss.copy()
         self._base_armature = m.dof_armature.copy()
+        self._base_M0 = m.dof_M0.copy()
         self._set_losses(0.0, 0.0)
         mj.mj_forward(m, self.data)
 
@@ -179,6 +180,10 @@ class World:
         self.armature = float(armature_kgm2)
         self.model.dof_armature[:] = self._base_armature
         self.model.dof_armature[self.in_dof] += self.armature
+        # a "simple" body's mass matrix is read from dof_M0 (fixed at compile time), not rebuilt
+        self.model.dof_M0[:] = self._base_M0
+        if self.model.dof_simplenum[self.in_dof]:
+            self.model.dof_M0[self.in_dof] += self.armature
         self.place(q0_rad - (self.q - self.crank_q), w0_rad_s)
 
     def step(self, dt_s: float, drive_Nm: float, damping_Nms: float = 0.0, coulomb_Nm: float = 0.0) -> None:
