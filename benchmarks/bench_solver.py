@@ -2,8 +2,8 @@
 
 Run: ``python benchmarks/bench_solver.py``; writes the section "## Solver" of RESULTS.md.
 Every figure is compared with a baseline measured in the same run (ratios, since these
-machines are shared and noisy): the generic Newton path of this same solver, per-member
-loops, finite differences of re-solves.
+machines are shared and noisy): earlier commits of this solver (``BASELINE_REVS``), the
+generic Newton path of this same solver, per-member loops, finite differences of re-solves.
 """
 
 from __future__ import annotations
@@ -80,40 +80,48 @@ print(json.dumps(out))
 """
 
 
-#: the last commit before the compiled plan (issue 12): the "before" of the speed work
-BASELINE_REV = "e0674da"
+#: the last commit before the compiled plan (issue 12), and the last before the work on the
+#: per-call overhead of ``solve``: the two "before"s of the speed work
+BASELINE_REVS = ("e0674da", "ec14778")
 
 
-def against_baseline(rev: str = BASELINE_REV) -> tuple[dict, dict, str]:
-    """The same three solves in this tree and in commit ``rev``'s tree (``git archive``, a
-    read-only git command), each in a fresh process, interleaved twice: (now, before, rev)."""
+def against_baselines(revs=BASELINE_REVS, rounds: int = 2) -> dict:
+    """The same three solves in this tree and in each commit's tree (``git archive``, a
+    read-only git command), each in a fresh process, the trees taking turns ``rounds``
+    times: {"now" or rev: best times}. A commit's tree compiles its numba kernels afresh."""
     import os
     import tempfile
 
     with tempfile.TemporaryDirectory() as d:
-        tar = subprocess.run(["git", "archive", rev, "mechhw"], cwd=ROOT, capture_output=True, check=True).stdout
-        subprocess.run(["tar", "-x", "-C", d], input=tar, check=True)
-        runs = {"now": [], "before": []}
-        for _ in range(2):
-            for key, tree in (("now", str(ROOT)), ("before", d)):
+        trees = {"now": str(ROOT)}
+        for rev in revs:
+            trees[rev] = os.path.join(d, rev)
+            os.makedirs(trees[rev])
+            tar = subprocess.run(["git", "archive", rev, "mechhw"], cwd=ROOT, capture_output=True, check=True).stdout
+            subprocess.run(["tar", "-x", "-C", trees[rev]], input=tar, check=True)
+        runs: dict = {k: [] for k in trees}
+        for _ in range(rounds):
+            for key, tree in trees.items():
                 env = dict(os.environ, PYTHONPATH=tree)
                 res = subprocess.run([sys.executable, "-c", _AT_TREE], cwd=tree, env=env, capture_output=True,
                                      text=True, check=True)
                 runs[key].append(json.loads(res.stdout.strip().splitlines()[-1]))
-    best = {k: {n: min(r[n] for r in v) for n in v[0]} for k, v in runs.items()}
-    return best["now"], best["before"], rev
+    return {k: {n: min(r[n] for r in v) for n in v[0]} for k, v in runs.items()}
 
 
 def main() -> str:
+    import os
+
     rows = []
     notes = []
-    now, before, rev = against_baseline()
-    rows.append(row("Jansen leg, 360-step cycle, precompiled `solve` (against the baseline commit)", now["jansen"],
-                    before["jansen"], f"commit {rev}"))
-    rows.append(row("walker, 100 steps, precompiled `solve` (against the baseline commit)", now["walker"],
-                    before["walker"], f"commit {rev}"))
-    rows.append(row("tilted four-bar (spatial Newton path), 90 steps, `solve` (against the baseline commit)",
-                    now["spatial"], before["spatial"], f"commit {rev}"))
+    load0 = os.getloadavg()[0]
+    best = against_baselines()
+    now = best["now"]
+    for key, what in (("jansen", "Jansen leg, 360-step cycle, precompiled `solve`"),
+                      ("walker", "walker, 100 steps, precompiled `solve`"),
+                      ("spatial", "tilted four-bar (spatial Newton path), 90 steps, `solve`")):
+        for rev in BASELINE_REVS:
+            rows.append(row(f"{what} (against commit {rev})", now[key], best[rev][key], f"commit {rev}"))
     # 1. four-bar, one 360-step cycle
     fb = load_assembly(ROOT / "mechhw" / "examples" / "fourbar.toml")
     m = compile_assembly(fb)
@@ -187,7 +195,9 @@ def main() -> str:
                  f"{mem['rss_peak_kb'] / 1024:.0f} MB (of which imports etc. before the solve "
                  f"{mem['rss_before_kb'] / 1024:.0f} MB), solve's own allocations peak "
                  f"{mem['traced_peak_b'] / 2**20:.1f} MB (target <= 200 MB)")
-    text = [f"`python benchmarks/bench_solver.py` on {machine()}. Best of several runs; ratio = baseline / ours.", "",
+    load = f"load average {load0:.2f} at start, {os.getloadavg()[0]:.2f} at the end (2 cores shared)"
+    text = [f"`python benchmarks/bench_solver.py` on {machine()}, {load}. Best of several runs; "
+            "ratio = baseline / ours.", "",
             "| what | ours | baseline (same run) | ratio |", "|---|---|---|---|", *rows, ""]
     text += [f"- {n}" for n in notes]
     return "\n".join(text) + "\n"

@@ -55,13 +55,28 @@ def _add_sim(sub) -> None:
     d.add_argument("--baud", type=int, default=1_000_000, help="bus baud rate (default 1000000)")
     d.add_argument("--load", metavar="DESIGN", help="crank load: torque.csv (phase,torque_Nm) or a design TOML")
     d.add_argument("--ratio", type=float, default=1.0, help="servo revs per crank rev for the load (default 1)")
+    d.add_argument("--tcp", type=int, metavar="PORT", help="also listen on 127.0.0.1:PORT (socket:// transport)")
     d.set_defaults(func=_run_sim_dxl)
+    s = kinds.add_parser("stepper", help="our stepper firmware under simavr; prints 'port: /dev/pts/N' first")
+    s.add_argument("--load", metavar="DESIGN", help="design TOML whose crank load the motor turns")
+    s.add_argument("--pull-out", type=float, default=0.0,
+                   help="motor pull-out torque at standstill, N m: steps past it are missed (default 0: never)")
+    s.add_argument("--no-load-rpm", type=float, default=600.0, help="motor rpm where pull-out falls to 0 (600)")
+    s.add_argument("--tcp", type=int, metavar="PORT", help="also listen on 127.0.0.1:PORT (socket:// transport)")
+    s.set_defaults(func=_run_sim_stepper)
 
 
 def _run_sim_dxl(args) -> int:
-    from mechhw.jobs.sim import serve_dxl
+    from mechhw.jobs.sim import serve_dxl_tcp
 
-    return serve_dxl(args.model, ids=args.ids or [1], baud=args.baud, load_path=args.load, ratio=args.ratio)
+    return serve_dxl_tcp(args.model, ids=args.ids or [1], baud=args.baud, load_path=args.load, ratio=args.ratio,
+                         tcp=args.tcp)
+
+
+def _run_sim_stepper(args) -> int:
+    from mechhw.jobs.sim import serve_stepper
+
+    return serve_stepper(args.load, args.pull_out, args.no_load_rpm, tcp=args.tcp)
 
 
 # ----- metric -----------------------------------------------------------------------------

@@ -68,13 +68,15 @@ class PlanResult:
     mm and rad; ``bad (B, T)``: a step could not close (lock-up) or was degenerate;
     ``residual (B, T)``: max |C| over the rows the plan did not construct, or None;
     ``markers (B, T, M, 3)`` mm, or None; ``first (B,)`` int, with a tolerance: the first
-    t where a member is bad or its residual exceeds its tolerance, -1 if none, else None."""
+    t where a member is bad or its residual exceeds its tolerance, -1 if none, else None;
+    ``failed``: how many members have one."""
 
     states: np.ndarray
     bad: np.ndarray
     residual: np.ndarray | None
     markers: np.ndarray | None
     first: np.ndarray | None = None
+    failed: int = 0
 
 
 def build_plan(model: Model) -> Plan:
@@ -328,9 +330,17 @@ class PlanRunner:
             out[..., k] = known[int(c)]
         return out
 
+    def bind(self, p: Params, signs: np.ndarray, tol: np.ndarray | None = None) -> tuple:
+        """The compiled program's fixed arguments for members ``p`` with branch ``signs``
+        (B, nsteps) and tolerances ``tol`` (B,) mm or None: reusable over many ``run`` calls."""
+        c = np.ascontiguousarray
+        return self.plan.topo + (c(p.points, float), c(p.state0, float), c(p.fx_state, float),
+                                 c(p.ph_ratio, float), c(p.ph_offset, float), c(p.pol_dir, float), c(signs, float),
+                                 plan_program.NO_TOL if tol is None else c(tol, float))
+
     def run(self, p: Params, theta: np.ndarray, signs: np.ndarray, S: np.ndarray | None = None,
             spatial: bool = False, unwrap: bool = False, residual: bool = False,
-            markers: bool = False, tol: np.ndarray | None = None) -> PlanResult:
+            markers: bool = False, tol: np.ndarray | None = None, bound: tuple | None = None) -> PlanResult:
         """Poses of every member at driver angles theta (B, T, ndrv) rad.
 
         ``signs (B, nsteps)`` from ``branch_signs``. ``spatial``: states (B, T, N, 6), z,
@@ -340,7 +350,8 @@ class PlanRunner:
         drawn phase. Components the plan does not reach keep the values in ``S``
         (B, T or 1, N, 3) (or the drawn pose). ``residual``: also max |C| over the planar
         rows at every (member, phase); ``markers``: also the marker positions (mm); ``tol``
-        (B,) mm with ``residual``: also each member's first failing t (``first``).
+        (B,) mm: also each member's first failing t (``first``). ``bound``: ``bind(p, signs,
+        tol)`` made earlier (then signs and tol are not read again).
         """
         m = self.model
         B, T = theta.shape[:2]
@@ -350,13 +361,13 @@ class PlanRunner:
         bad = np.empty((B, T), bool)
         res = np.empty((B, T))
         first = np.empty(B, np.int64)
+        bound = self.bind(p, signs, tol) if bound is None else bound
         c = np.ascontiguousarray
         init = plan_program.NO_STATES if S is None else c(S, float)
-        chk = plan_program.NO_TOL if tol is None or not residual else c(tol, float)
-        plan_program.run(*self.plan.topo, c(p.points, float), c(p.state0, float), c(p.fx_state, float),
-                         self.angles(p, theta), c(p.ph_ratio, float), c(p.ph_offset, float), c(p.pol_dir, float),
-                         c(theta, float), c(signs, float), init, S is None, bool(unwrap), bool(residual), nmk,
-                         chk, out, mk, bad, res, first)
+        theta = c(theta, float)
+        failed = plan_program.run(*bound, self.angles(p, theta), theta, init, S is None, bool(unwrap),
+                                  bool(residual), nmk, out, mk, bad, res, first)
+        chk = bound[-1]
         if residual and len(self.plan.check_profile):
             A = out[..., -1]
             for k in self.plan.check_profile:
@@ -365,8 +376,9 @@ class PlanRunner:
             if len(chk):  # the profile rows may fail earlier than the compiled rows did
                 fail = bad | ~(res <= chk[:, None])
                 first = np.where(fail.any(1), np.argmax(fail, 1), -1)
+                failed = int((first >= 0).sum())
         return PlanResult(out, bad, res if residual else None, mk if markers else None,
-                          first if len(chk) else None)
+                          first if len(chk) else None, failed)
 
 
 def _rot(v, ang):

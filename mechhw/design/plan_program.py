@@ -33,10 +33,14 @@ def cycle_angles(t, off, ratio, drawn, path_step):
     ratios, ``drawn (B, ndrv)`` the drawn driver angles (rad). The path takes npath equal
     steps of at most ``path_step`` rad from the drawn angles to those of t[0]. Returns the
     angles, npath and whether t is ordered along the motion (increasing, steps of at most
-    1/8 revolution), so phases taken from points can be unwrapped along it.
+    1/8 revolution), so phases taken from points can be unwrapped along it; npath is -1
+    (and nothing else is computed) if some phase is not finite.
     """
     B, nd, T = off.shape[0], off.shape[1], t.shape[0]
     two_pi = 2.0 * np.pi
+    for i in range(T):
+        if not np.isfinite(t[i]):
+            return np.empty((B, 0, nd)), -1, False
     far = 0.0
     for b in range(B):
         for d in range(nd):
@@ -62,14 +66,18 @@ def cycle_angles(t, off, ratio, drawn, path_step):
 
 @njit(cache=True, nogil=True)
 def run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, drv_chk, fx_comp, fx_dim,
-        fx_src, mk_point, placed, complete, points, state0, fx, ang, ph_ratio, ph_off, pol_dir3, theta, signs, init,
-        from_drawn, unwrap, residual, nmk, tol, out, mk, bad, res, first):
+        fx_src, mk_point, placed, complete, points, state0, fx, ph_ratio, ph_off, pol_dir3, signs, tol, ang, theta,
+        init, from_drawn, unwrap, residual, nmk, out, mk, bad, res, first):
     """The compiled program: every op for every (member b, phase t), then phases, rows, markers.
 
-    Writes ``out`` (B, T, N, 3|6), ``mk`` (B, T, nmk, 3), ``bad`` (B, T) and ``res`` (B, T)
-    (max |C|, only with ``residual``). Start values: the drawn pose (``from_drawn``) or
-    ``init`` (B, T or 1, N, 3). With ``tol`` (B,) given, ``first`` (B,) is the first t
-    where member b is bad or its residual is not within tol[b], -1 where there is none.
+    Arguments: the plan's index arrays (``Plan.topo``), the members' arrays (``bind``),
+    the phase angles ``ang`` (B, T, K) and driver angles ``theta`` (B, T, ndrv) rad, the
+    start values and flags. Writes ``out`` (B, T, N, 3|6), ``mk`` (B, T, nmk, 3), ``bad``
+    (B, T) and ``res`` (B, T) (max |C|, only with ``residual``). Start values: the drawn
+    pose (``from_drawn``) or ``init`` (B, T or 1, N, 3). With ``tol`` (B,) given,
+    ``first`` (B,) is the first t where member b is bad or (with ``residual``) its
+    residual is not within tol[b], -1 where there is none; returns how many members
+    have one (0 without ``tol``).
     """
     B, T, N = out.shape[0], out.shape[1], out.shape[2]
     W = out.shape[3]
@@ -88,6 +96,7 @@ def run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, d
     pol_dir = np.empty(pol_dir3.shape[1], np.complex128)
     ti = init.shape[1]
     check = tol.shape[0] == B
+    failed = 0
     for b in range(B):
         first[b] = -1
         for q in range(points.shape[1]):
@@ -244,14 +253,17 @@ def run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, d
                 res[b, t] = worst
                 if check and first[b] < 0 and (lock or not worst <= tol[b]):
                     first[b] = t
+                    failed += 1
             elif check and first[b] < 0 and lock:
                 first[b] = t
+                failed += 1
             for q in range(nmk):
                 u = mk_point[q]
                 P = X[kc[u]] + R[kc[u]] * z[u]
                 mk[b, t, q, 0] = P.real
                 mk[b, t, q, 1] = P.imag
                 mk[b, t, q, 2] = state0[b, kc[u], 2] + points[b, u, 2]
+    return failed
 
 
 @njit(cache=True)

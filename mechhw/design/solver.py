@@ -116,13 +116,18 @@ def solve(model: Model, phases, check_rank: bool = True, closed_form: bool = Tru
 
     ``closed_form=False`` forces Newton everywhere (used to cross-check the plan).
     """
-    t = np.atleast_1d(np.asarray(phases, dtype=float))
-    if t.ndim != 1 or not len(t) or not np.isfinite(t).all():
-        raise ValueError("phases must be a non-empty 1-D array of finite numbers")
+    t = np.ascontiguousarray(phases, dtype=float)  # at least 1-D
+    if t.ndim != 1 or not len(t):
+        raise ValueError(_BAD_PHASES)
     prep = prepare(model)
     if closed_form and prep.complete:
         return _solve_plan(model, prep, t, check_rank)
+    if not np.isfinite(t).all():
+        raise ValueError(_BAD_PHASES)
     return _Solver(model, closed_form).run(t, check_rank)
+
+
+_BAD_PHASES = "phases must be a non-empty 1-D array of finite numbers"
 
 
 def solve_at(model: Model, guess: np.ndarray, phases, base: np.ndarray | None = None) -> np.ndarray:
@@ -168,7 +173,8 @@ class Prepared:
     component; ``signs`` its drawn-pose branch signs per member; ``scale`` (B,) the length
     scale of each member (mm) for tolerances, ``tol`` (B,) the residual tolerance (mm);
     ``drivers`` the drivers' offsets, ratios and drawn angles, each (B, ndrv) rad,
-    contiguous; ``rank_checked``: member 0's Jacobian at the drawn pose has been proved to
+    contiguous; ``bound`` the plan program's fixed arguments (``PlanRunner.bind``);
+    ``rank_checked``: member 0's Jacobian at the drawn pose has been proved to
     have full column rank.
     """
 
@@ -181,6 +187,7 @@ class Prepared:
     complete: bool = False
     tol: np.ndarray | None = None
     drivers: tuple = ()
+    bound: tuple = ()
 
 
 # Prepared data per compiled model, held by the solver (the Model itself stays a plain
@@ -200,8 +207,10 @@ def prepare(model: Model) -> Prepared:
         scale = _scale(p)
         c = np.ascontiguousarray
         drivers = (c(p.drv_offset, float), c(p.drv_ratio, float), c(p.state0[:, model.drv_comp, 5], float))
-        prep = _PREPARED[model] = Prepared(form, plan, signs, scale, runner=runner, tol=1e-9 * scale,
-                                           complete=plan is not None and plan.complete, drivers=drivers)
+        tol = 1e-9 * scale
+        bound = runner.bind(p, signs, tol) if plan is not None else ()
+        prep = _PREPARED[model] = Prepared(form, plan, signs, scale, runner=runner, tol=tol, drivers=drivers,
+                                           complete=plan is not None and plan.complete, bound=bound)
     return prep
 
 
@@ -219,11 +228,12 @@ def _solve_plan(model: Model, prep: Prepared, t: np.ndarray, check_rank: bool) -
     """
     p, B = model.params, model.params.batch
     th_all, npath, ordered = cycle_angles(t, *prep.drivers, PATH_STEP)
+    if npath < 0:
+        raise ValueError(_BAD_PHASES)
     r = prep.runner.run(p, th_all, prep.signs, spatial=True, unwrap=ordered, residual=True, markers=True,
-                        tol=prep.tol)
-    S6, markers, first = r.states[:, 1 + npath:], r.markers[:, 1 + npath:], r.first
+                        bound=prep.bound)
+    S6, markers, first, failed = r.states[:, 1 + npath:], r.markers[:, 1 + npath:], r.first, r.failed
     failures: list = [None] * B
-    failed = (first >= 0).any()
     if not failed and (prep.rank_checked or not check_rank):
         return BatchResult(model, t, S6, markers, np.ones(B, bool), failures)
     s = _Solver(model)

@@ -9,13 +9,10 @@ cut. Units mm; the SVG's y axis points up like the design's (flipped on writing)
 
 from __future__ import annotations
 
-import io
 import re
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from mechhw.errors import require
 from mechhw.fab import solids
 from mechhw.fab.parts import PartSet
 
@@ -56,37 +53,14 @@ def layer_outlines(parts: PartSet, place: np.ndarray) -> dict[str, list[tuple[st
 
 
 def layers_svg(parts: PartSet, place: np.ndarray) -> str:
-    """SVG text: one Inkscape layer group per cutting layer, one closed <polygon> per contour (mm)."""
-    sheets = layer_outlines(parts, place)
-    allp = np.concatenate([p for v in sheets.values() for _, p in v]) if sheets else np.zeros((1, 2))
-    W = float(allp[:, 0].max()) + 2 * SPACING
-    H = float(allp[:, 1].max()) + 2 * SPACING
-    out = ['<?xml version="1.0" encoding="UTF-8"?>',
-           f'<svg xmlns="http://www.w3.org/2000/svg" xmlns:inkscape="http://www.inkscape.org/namespaces/inkscape" '
-           f'width="{W:.3f}mm" height="{H:.3f}mm" viewBox="0 0 {W:.3f} {H:.3f}">']
-    for name, polys in sheets.items():
-        out.append(f'  <g id="{name}" inkscape:label="{name}" inkscape:groupmode="layer">')
-        for pn, p in polys:
-            pts = " ".join(f"{x + SPACING:.4f},{H - SPACING - y:.4f}" for x, y in p)
-            out.append(f'    <polygon data-part={quoteattr(pn)} points="{pts}" fill="none" stroke="#ff0000" '
-                       'stroke-width="0.1"/>')
-        out.append("  </g>")
-    out.append("</svg>")
-    return "\n".join(out) + "\n"
+    """SVG text of the cutting sheets (see :func:`mechhw.files.cutting.sheets_svg`)."""
+    from mechhw.files.cutting import sheets_svg
+
+    return sheets_svg(layer_outlines(parts, place))
 
 
 def layers_dxf(parts: PartSet, place: np.ndarray) -> str:
-    """DXF (R2010, units mm) text: one DXF layer per cutting layer, one closed LWPOLYLINE per contour."""
-    ezdxf = require("ezdxf", "fab")
-    from ezdxf import units
+    """DXF text of the cutting sheets (see :func:`mechhw.files.cutting.sheets_dxf`)."""
+    from mechhw.files.cutting import sheets_dxf
 
-    doc = ezdxf.new("R2010")
-    doc.units = units.MM
-    msp = doc.modelspace()
-    for k, (name, polys) in enumerate(layer_outlines(parts, place).items()):
-        doc.layers.add(name, color=1 + k % 255)
-        for _, p in polys:
-            msp.add_lwpolyline([tuple(map(float, v)) for v in p], close=True, dxfattribs={"layer": name})
-    buf = io.StringIO()
-    doc.write(buf)
-    return buf.getvalue()
+    return sheets_dxf(layer_outlines(parts, place))

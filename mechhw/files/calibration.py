@@ -4,7 +4,7 @@ CAL.toml holds what calibration measured on one device, at the motor shaft (SI):
 ``zero_offset_deg`` (crank degrees to add to the encoder's crank reading), ``direction``
 (+1/-1), ``ratio`` (motor revs per crank rev), ``backlash_deg`` (crank degrees of lost
 motion), ``torque_constant_Nm_per_A``, ``coulomb_friction_Nm``, ``viscous_friction_Nm_s``
-(N m per rad/s of the motor shaft), and the identity it was measured on: ``date``,
+(N m per rad/s of the motor shaft; a stepper records 0 for what it cannot measure), and the identity it was measured on: ``date``,
 ``device_model``, ``firmware_version``, ``device_id``. ``apply_calibration`` refuses a file
 of another identity (InputError, exit 2).
 """
@@ -128,10 +128,9 @@ def load_calibration(path) -> Calibration:
         kw[k] = v
     if data.get("direction") not in (1, -1):
         raise InputError(path, "direction", f"must be 1 or -1, got {data.get('direction')!r}")
-    for k in ("ratio", "torque_constant_Nm_per_A"):
-        if kw[k] <= 0:
-            raise InputError(path, k, f"must be > 0, got {kw[k]}")
-    for k in ("backlash_deg", "coulomb_friction_Nm", "viscous_friction_Nm_s"):
+    if kw["ratio"] <= 0:
+        raise InputError(path, "ratio", f"must be > 0, got {kw['ratio']}")
+    for k in ("torque_constant_Nm_per_A", "backlash_deg", "coulomb_friction_Nm", "viscous_friction_Nm_s"):
         if kw[k] < 0:
             raise InputError(path, k, f"must be >= 0, got {kw[k]}")
     known = set(_NUM) | set(_STR) | {"format", "direction"}

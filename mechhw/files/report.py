@@ -76,5 +76,5 @@ def report_md(res, instance, density_g_cm3: float) -> str:
               "## Warnings", ""]
     lines += [f"- {w}" for w in res.warnings] or ["- none"]
     t = res.seconds
-    lines += ["", "## Timings (s)", ""] + _table(list(t), [[f"{v:.2f}" for v in t.values()]])
+    lines += ["", "## Timings of the stages before writing (s)", ""] + _table(list(t), [[f"{v:.2f}" for v in t.values()]])
     return "\n".join(lines) + "\n"

@@ -70,6 +70,8 @@ class BuildResult:
              f"no two parts meet at {self.checked_phases} phases")
         if self.supports.unsupported:
             s += f"; unsupported shafts: {', '.join(self.supports.unsupported)}"
+        if self.warnings:
+            s += f"; {len(self.warnings)} warning(s) in report.md"
         return s
 
 
@@ -371,6 +373,10 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     asm = grounded_to_shafts(src)
     polys = {n: v - _shift(src.component(n), asm.component(n)) for n, v in polys.items()}  # into the new frames
     held = set(_fixed_names(asm))
+    for c in asm.connections:  # what the fixed parts would hold is not printed (they are not)
+        if isinstance(c, (Pin, PointOnLine)) and {c.a.component, c.b.component} & held:
+            warnings.append(f"{type(c).__name__} {c.a}-{c.b} to the fixed part is not printed: "
+                            "add its guide or bearing to the support walls yourself")
     polys_fixed = {n: polys.pop(n) for n in list(polys) if n in held}  # printed as plates above the stack
     tr = solver.simulate(asm, steps=STEPS)
     model = tr.model

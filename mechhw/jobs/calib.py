@@ -62,7 +62,7 @@ def apply_calibration(cfg: DeviceConfig, cal: Calibration) -> DeviceConfig:
     """
     check_identity(cal, cfg)
     opts = dict(cfg.options)
-    if cfg.kind == "dynamixel":
+    if cfg.kind == "dynamixel" and cal.torque_constant_Nm_per_A > 0:
         opts.update(torque_constant=cal.torque_constant_Nm_per_A, torque_offset=0.0)
     return dataclasses.replace(cfg, zero_offset=cal.zero_offset_deg / 360.0, direction=cal.direction,
                                ratio=cal.ratio, options=opts)

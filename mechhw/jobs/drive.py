@@ -197,6 +197,9 @@ def open_device(cfg: DeviceConfig, traj: Trajectory | None = None, design=None) 
     kw: dict = {}
     if cfg.kind == "stepper":
         kw["move_profile"] = move_profile
+        if transport.is_sim(cfg.port) and traj is not None and cfg.sim.get("pull_out_torque_Nm"):
+            dyn = sc.Dynamics1D(traj)  # the crank's load table (phase k/N), for missed steps
+            kw["plant"] = (dyn.G, 0.5 * dyn.dM)
     if cfg.kind == "dynamixel" and transport.is_sim(cfg.port):
         o = options_for(cfg)
         if o.load is not None:

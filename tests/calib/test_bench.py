@@ -1,63 +1,44 @@
-"""Bench tests and torque calibration on the simulated XM430 against the simulation."""
+"""`mechhw bench` on the simulated XM430 turning the MuJoCo world of the design."""
 
-import dataclasses
+import csv
 import json
-import subprocess
-import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 pytest.importorskip("dynamixel_sdk")
+pytest.importorskip("mujoco")
 
-from mechhw.calib.bench import calibrated_torque_options, cruise, fit_torque  # noqa: E402
-from mechhw.files.device import load_device_config  # noqa: E402
-from mechhw.jobs.bench import bench  # noqa: E402
-from mechhw.jobs.drive import drive  # noqa: E402
+from mechhw.jobs.bench import CSV_COLUMNS, bench  # noqa: E402
+from tests.calib.sim_devices import device_file  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 DEVICE = ROOT / "configs" / "devices" / "sim-xm430.toml"
 CRANK = ROOT / "tests" / "data" / "weighted_crank.toml"
+FOURBAR = ROOT / "tests" / "calib" / "data" / "heavy_fourbar.toml"
 
 
-def test_fit_recovers_gain_and_offset():
-    rng = np.random.default_rng(0)
-    pred = 0.5 * np.sin(np.linspace(0, 12, 400))
-    meas = 0.8 * pred + 0.07 + rng.normal(0, 0.003, pred.shape)
-    f = fit_torque(pred, meas)
-    assert abs(f.gain - 0.8) < 0.01 and abs(f.offset_Nm - 0.07) < 0.002 and f.r > 0.99
-    with pytest.raises(ValueError, match="varying"):
-        fit_torque(np.zeros(50), np.ones(50))
+@pytest.mark.parametrize("design", [CRANK, FOURBAR], ids=["weighted-crank", "heavy-coupler-fourbar"])
+def test_measured_follows_predicted_at_30rpm(design, tmp_path):
+    (s,) = bench(design, DEVICE, rpms=(30,), cycles=2, out=tmp_path)
+    f = s.figures
+    assert f["correlation"] >= 0.95, f
+    assert f["telemetry_hz"] >= 50
+    assert f["bindings"] == [], f  # nothing injected, nothing flagged
+    assert 0 < f["margin_fraction"] < 1
+    with open(tmp_path / "bench.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert tuple(rows[0]) == CSV_COLUMNS and len(rows) == f["samples"]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["speeds"][0]["rpm"] == 30
+    for png in ("torque_30rpm.png", "torque_speed.png"):
+        assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
+        assert f"]({png})" in (tmp_path / "report.md").read_text()
 
 
-def test_calibration_makes_the_device_read_the_load():
-    """Fit on one run, write the calibrated options, run again: the reading is the load."""
-    cfg = load_device_config(DEVICE)
-    first = drive(CRANK, cfg, rpm=20, cycles=1.5)
-    m = cruise(first)
-    f1 = fit_torque(first.torque_pred[m], first.torque_meas[m])
-    assert f1.offset_Nm > 0.02  # the simulated gearbox has friction: uncalibrated it shows
-    calibrated = dataclasses.replace(cfg, options={**cfg.options, **calibrated_torque_options(cfg, f1)})
-    second = drive(CRANK, calibrated, rpm=20, cycles=1.5)
-    m = cruise(second)
-    f2 = fit_torque(second.torque_pred[m], second.torque_meas[m])
-    assert abs(f2.gain - 1.0) < 0.05 and abs(f2.offset_Nm) < 0.02, f2
-
-
-def test_bench_speeds_and_report(tmp_path):
-    rows = bench(CRANK, DEVICE, rpms=(10, 25), cycles=1.5, out=tmp_path)
-    for r in rows:
-        assert abs(r.speed_meas_rps - r.speed_cmd_rps) < 0.01 * r.speed_cmd_rps
-        assert r.phase_rms_deg < 1.0
-        assert r.torque is not None and r.torque.r > 0.95
-    data = json.loads((tmp_path / "bench.json").read_text())
-    assert [r["rpm"] for r in data["runs"]] == [10, 25]
-    assert (tmp_path / "bench.png").read_bytes()[:4] == b"\x89PNG"
-    assert (tmp_path / "run_10rpm.csv").exists()
-
-
-def test_cli_bench_bad_speed_list(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "mechhw.cli", "bench", str(CRANK), "--device", str(DEVICE),
-                        "--rpm", "ten", "--out", str(tmp_path / "b")], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "--rpm" in r.stderr and not (tmp_path / "b").exists()
+def test_injected_binding_is_found_at_its_phase(tmp_path):
+    dev = device_file(tmp_path / "dev.toml", {"binding": [{"phase": 0.3, "width": 0.05, "torque_Nm": 0.2}]})
+    (s,) = bench(CRANK, dev, rpms=(30,), cycles=2)
+    (b,) = s.figures["bindings"]
+    assert abs(b["phase_deg"] - 108.0) < 5.0, b
+    assert 0.1 < b["excess_Nm"] < 0.3

@@ -72,14 +72,21 @@ class StepperSim:
 
     Parameters mirror the harness options: ``steps_per_rev``, ``microsteps``,
     ``ratio`` (motor rev per crank rev), ``direction``, ``index_width`` and ``crank_start`` (crank
-    rev), ``speed`` (simulated s per wall s; 0 = unthrottled).
+    rev), ``speed`` (simulated s per wall s; 0 = unthrottled). ``pull_out_Nm`` (motor, N m at
+    standstill, falling linearly to 0 at ``no_load_rpm``) with ``load`` (a crank load table:
+    torque (N,) N m and c2 (N,) N m s^2 at crank phases k/N; the load is torque + c2 w^2):
+    steps the load does not let through are missed (the crank stays; stats "slip").
     """
 
     def __init__(self, steps_per_rev: int = 200, microsteps: int = 16, ratio: float = 1.0, direction: int = 1,
                  index_width: float = 0.005, crank_start: float = 0.25, speed: float = 1.0,
-                 elf: Path | None = None, stderr=None):
+                 elf: Path | None = None, stderr=None, pull_out_Nm: float = 0.0, no_load_rpm: float = 0.0,
+                 load=None):
         self.options = dict(steps_per_rev=steps_per_rev, microsteps=microsteps, ratio=ratio, direction=direction,
                             index_width=index_width, crank_start=crank_start, speed=speed)
+        self.pull_out = (float(pull_out_Nm), float(no_load_rpm))
+        self.load = load
+        self._load_file = None
         self._elf = elf
         self._stderr = stderr
         self._proc: subprocess.Popen | None = None
@@ -94,7 +101,17 @@ class StepperSim:
         args = [str(harness), "--steps-per-rev", str(o["steps_per_rev"]), "--microsteps", str(o["microsteps"]),
                 "--ratio", repr(float(o["ratio"])), "--direction", str(int(o["direction"])),
                 "--index-width", repr(float(o["index_width"])),
-                "--crank-start", repr(float(o["crank_start"])), "--speed", repr(float(o["speed"])), str(elf)]
+                "--crank-start", repr(float(o["crank_start"])), "--speed", repr(float(o["speed"]))]
+        if self.pull_out[0] > 0 and self.load is not None:
+            import tempfile
+
+            tq, c2 = self.load
+            fd, self._load_file = tempfile.mkstemp(prefix="mechhw-stepper-load-", suffix=".txt")
+            with os.fdopen(fd, "w") as f:
+                f.writelines(f"{a:.9g} {b:.9g}\n" for a, b in zip(tq, c2))
+            args += ["--pull-out", repr(self.pull_out[0]), "--no-load-rpm", repr(self.pull_out[1]),
+                     "--load", self._load_file]
+        args.append(str(elf))
         err = self._stderr if self._stderr is not None else subprocess.DEVNULL
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err,
                                       text=True, bufsize=1)
@@ -150,6 +167,12 @@ class StepperSim:
             self._proc.wait(timeout=5)
 
     def stop(self) -> None:
+        if self._load_file:
+            try:
+                os.unlink(self._load_file)
+            except OSError:
+                pass
+            self._load_file = None
         p = self._proc
         if p is None:
             return
@@ -174,9 +197,12 @@ class StepperSim:
                 pass
 
 
-def sim_for_config(config, options) -> StepperSim:
-    """A harness whose motor model matches a stepper DeviceConfig and its StepperOptions."""
+def sim_for_config(config, options, load=None) -> StepperSim:
+    """A harness whose motor model matches a stepper DeviceConfig and its StepperOptions;
+    ``load``: the crank load table (see StepperSim), used with ``[sim] pull_out_torque_Nm``."""
     o = options
     return StepperSim(steps_per_rev=o.steps_per_rev, microsteps=o.microsteps, ratio=float(config.ratio),
                       direction=int(config.direction), crank_start=o.sim_crank_start, index_width=o.sim_index_width,
-                      stderr=None if os.environ.get("MECHHW_SIM_STDERR") else subprocess.DEVNULL)
+                      stderr=None if os.environ.get("MECHHW_SIM_STDERR") else subprocess.DEVNULL,
+                      pull_out_Nm=config.sim.get("pull_out_torque_Nm", 0.0), no_load_rpm=o.no_load_rpm or 0.0,
+                      load=load)

@@ -49,9 +49,13 @@ class StepperDriver(CrankDriver):
 
     parse_options = staticmethod(parse_options)
 
-    def __init__(self, config: DeviceConfig, transport=None, *, move_profile: MoveProfile | None = None):
+    def __init__(self, config: DeviceConfig, transport=None, *, move_profile: MoveProfile | None = None,
+                 plant=None):
+        """``plant`` (``port = "sim"``): the simulated crank's load table (torque (N,), c2 (N,)),
+        see ``sim.stepper_sim.StepperSim``."""
         o: StepperOptions = parse_options(config.options, config.source)
         self.options = o
+        self._plant = plant
         self.move_profile = move_profile
         self.steps_per_motor_rev = o.steps_per_motor_rev
         self.use_index = o.index
@@ -96,7 +100,7 @@ class StepperDriver(CrankDriver):
             if transport.is_sim(port):
                 from mechhw.drivers.sim.stepper_sim import sim_for_config
 
-                self.sim = sim_for_config(self.config, o).start()
+                self.sim = sim_for_config(self.config, o, self._plant).start()
                 port = self.sim.port
             try:
                 self._transport = transport.open_port(port, self.config.baud, timeout=0.002, device=name,

@@ -8,6 +8,13 @@
  *   --index-width W     index sensor active for crank phase in [0, W) rev (0.005)
  *   --crank-start P     crank phase at start, rev                 (0.25)
  *   --speed X           simulated seconds per wall second; 0 = unthrottled (1.0)
+ *   --pull-out T        motor pull-out torque at standstill, N m (0 = never misses steps)
+ *   --no-load-rpm R     motor speed where the pull-out torque falls to zero (0 = flat)
+ *   --load FILE         crank load: N lines "torque_Nm c2_Nms2" at crank phases k/N; the
+ *                       torque at crank speed w (rad/s) is torque + c2 w^2 (N m at the crank)
+ * A step whose load (at the motor, |load| / ratio) exceeds the pull-out torque at the
+ * current step rate is missed: the motor's electrical position moves, the crank does not
+ * ("slip" in stats), so the index sensor, driven by the crank, shows it.
  *
  * UART0 is bridged to a pty by simavr's uart_pty part. stdout carries, first,
  * one line "port: /dev/pts/N" (the pty to open; the /tmp/simavr-uart0 symlink
@@ -67,6 +74,10 @@ static double usteps_per_crank_rev;
 static uint8_t step_level, dir_level;
 static uint64_t steps_total, steps_ignored, steps_pos, steps_neg;
 static int64_t motor_pos; /* net microsteps moved (enabled edges only) */
+static int64_t slip; /* microsteps the crank did not follow (missed under load) */
+static double pull_out, no_load_rpm;
+static int load_n;
+static double load_tq[4096], load_c2[4096];
 static uint64_t last_rise, first_step_cycle, last_step_cycle, min_interval = UINT64_MAX;
 static uint64_t min_pulse = UINT64_MAX, min_dir_setup = UINT64_MAX, last_dir_change;
 static uint8_t dir_changed;
@@ -106,7 +117,7 @@ static void drive_index(void)
 
 static void update_index(void)
 {
-    double crank = crank_start + direction * (double)motor_pos / usteps_per_crank_rev;
+    double crank = crank_start + direction * (double)(motor_pos - slip) / usteps_per_crank_rev;
     double frac = crank - floor(crank);
     /* guard against 0.99999999 from rounding at exact multiples */
     if (frac > 1.0 - 1e-9)
@@ -116,6 +127,33 @@ static void update_index(void)
         index_level = level;
         drive_index();
     }
+}
+
+/* 1 if a step after `interval` cycles is missed: the load exceeds the pull-out torque */
+static int step_missed(uint64_t interval)
+{
+    if (pull_out <= 0 || !load_n)
+        return 0;
+    double motor_rps = interval ? (double)FREQ / (double)interval / (steps_per_rev * microsteps) : 0.0;
+    double avail = pull_out * (no_load_rpm > 0 ? 1.0 - motor_rps * 60.0 / no_load_rpm : 1.0);
+    double crank = crank_start + direction * (double)(motor_pos - slip) / usteps_per_crank_rev;
+    double x = (crank - floor(crank)) * load_n;
+    int i0 = (int)x % load_n, i1 = (i0 + 1) % load_n;
+    double f = x - floor(x), w = 2.0 * M_PI * motor_rps / ratio;
+    double tq = load_tq[i0] * (1 - f) + load_tq[i1] * f + (load_c2[i0] * (1 - f) + load_c2[i1] * f) * w * w;
+    return fabs(tq) / ratio > avail;
+}
+
+static void read_load(const char *path)
+{
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        fprintf(stderr, "stepper_sim: cannot read load %s\n", path);
+        exit(2);
+    }
+    while (load_n < 4096 && fscanf(f, "%lf %lf", &load_tq[load_n], &load_c2[load_n]) == 2)
+        load_n++;
+    fclose(f);
 }
 
 static void step_cb(struct avr_irq_t *irq, uint32_t value, void *param)
@@ -137,6 +175,7 @@ static void step_cb(struct avr_irq_t *irq, uint32_t value, void *param)
         steps_ignored++;
         return;
     }
+    int missed = step_missed(steps_total ? now - last_step_cycle : 0);
     if (steps_total && now - last_step_cycle < min_interval)
         min_interval = now - last_step_cycle;
     if (w_steps && now - w_last < w_min_interval)
@@ -158,9 +197,11 @@ static void step_cb(struct avr_irq_t *irq, uint32_t value, void *param)
     w_last = now;
     if (dir_level) {
         motor_pos++;
+        slip += missed;
         steps_pos++;
     } else {
         motor_pos--;
+        slip -= missed;
         steps_neg++;
     }
     update_index();
@@ -180,8 +221,8 @@ static void dir_cb(struct avr_irq_t *irq, uint32_t value, void *param)
 
 static void print_stats(const char *event)
 {
-    double crank = crank_start + direction * (double)motor_pos / usteps_per_crank_rev;
-    printf("{\"event\": \"%s\", \"cycle\": %llu, \"sim_s\": %.9f, \"steps\": %llu, "
+    double crank = crank_start + direction * (double)(motor_pos - slip) / usteps_per_crank_rev;
+    printf("{\"event\": \"%s\", \"slip\": %lld, \"cycle\": %llu, \"sim_s\": %.9f, \"steps\": %llu, "
            "\"steps_pos\": %llu, \"steps_neg\": %llu, \"ignored\": %llu, \"position\": %lld, "
            "\"crank_rev\": %.9f, \"enabled\": %s, \"index_active\": %s, "
            "\"first_step_cycle\": %llu, \"last_step_cycle\": %llu, \"min_interval_cycles\": %llu, "
@@ -190,7 +231,7 @@ static void print_stats(const char *event)
            "\"w_min_interval_cycles\": %llu, \"w_start_cycle\": %llu, \"w_position\": %lld, "
            "\"resets\": %llu, \"lag_total_s\": %.6f, \"lag_max_s\": %.6f, \"state\": %d, "
            "\"uart_xon\": %d, \"pc\": %u, \"max_rate_hz\": %.3f}\n",
-           event, (unsigned long long)avr->cycle, (double)avr->cycle / FREQ,
+           event, (long long)slip, (unsigned long long)avr->cycle, (double)avr->cycle / FREQ,
            (unsigned long long)steps_total, (unsigned long long)steps_pos,
            (unsigned long long)steps_neg, (unsigned long long)steps_ignored,
            (long long)motor_pos, crank, en_active() ? "true" : "false",
@@ -337,6 +378,12 @@ int main(int argc, char **argv)
             crank_start = atof(v), i++;
         else if (!strcmp(a, "--speed") && v)
             speed = atof(v), i++;
+        else if (!strcmp(a, "--pull-out") && v)
+            pull_out = atof(v), i++;
+        else if (!strcmp(a, "--no-load-rpm") && v)
+            no_load_rpm = atof(v), i++;
+        else if (!strcmp(a, "--load") && v)
+            read_load(v), i++;
         else if (a[0] == '-')
             usage();
         else
