@@ -3,7 +3,8 @@
 Writes the ``## Motion atlas at scale`` section of benchmarks/RESULTS.md and
 ``docs/img/atlas-scaling.png`` (log-log). Baselines are measured in the same run.
 
-    python benchmarks/bench_atlas.py [--budget S] [--sizes 24000,240000,1000000]
+    python benchmarks/bench_atlas.py [--sizes 24000,240000,1000000]
+    python benchmarks/bench_atlas.py --saturation [--budget S]
 
 1. Saturation: every database type explored (2-worker LocalCluster, one task per type) at
    the default radius and at half of it, until ``patience`` probes bring nothing new (the
@@ -41,6 +42,7 @@ from mechhw.design.metric import default_metric  # noqa: E402
 from mechhw.design.placement import align  # noqa: E402
 
 HEADING = "## Motion atlas at scale"
+SAT_HEADING = "## Motion atlas: exploration to saturation"
 PNG = ROOT.parent / "docs" / "img" / "atlas-scaling.png"
 
 
@@ -155,15 +157,15 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=float, default=20.0, help="s per type and radius for saturation")
     ap.add_argument("--sizes", default="24000,240000,1000000")
-    ap.add_argument("--skip-saturation", action="store_true")
+    ap.add_argument("--saturation", action="store_true", help="only the saturation section (its own heading)")
     args = ap.parse_args()
     t_start = time.perf_counter()
     w = default_metric().weights
-    lines = [HEADING, "", f"`python benchmarks/bench_atlas.py --budget {args.budget:g}` on {machine()}.", ""]
-    if not args.skip_saturation:
+    if args.saturation:
         sat = saturation(args.budget)
-        lines += ["### Exploration to saturation", "",
-                  f"Stopping rule: {8 * D.BATCH} probes in a row without a new curve (saturated), or "
+        lines = [SAT_HEADING, "", f"`python benchmarks/bench_atlas.py --saturation --budget {args.budget:g}` on "
+                 f"{machine()}; total {time.perf_counter() - t_start:.0f} s.", "",
+                 f"Stopping rule: {8 * D.BATCH} probes in a row without a new curve (saturated), or "
                   f"{args.budget:g} s per type (budget). Memory: the stored arrays of the type (parameters, "
                   "curves, both descriptor sets).", "",
                   "| radius | type | curves | probes | infeasible | rejected | s | saturated | memory |",
@@ -171,7 +173,11 @@ def main():
         for r, t, n, pr, inf, rej, s, sat_, nb in sat:
             lines.append(f"| {r:g} | {t} | {n} | {pr} | {'' if inf is None else inf} | {'' if rej is None else rej} | "
                          f"{s:.1f} | {'yes' if sat_ else 'no (budget)'} | {'' if nb is None else f'{nb / 2**20:.1f} MiB'} |")
-        lines.append("")
+        text = "\n".join(lines) + "\n"
+        write_section(SAT_HEADING, text)
+        print(text)
+        return
+    lines = [HEADING, "", f"`python benchmarks/bench_atlas.py --sizes {args.sizes}` on {machine()}.", ""]
     # ---- query cost as the atlas grows
     rng = np.random.default_rng(7)
     targets = []
@@ -191,7 +197,7 @@ def main():
         tbuild = time.perf_counter() - t0
         desc._fast()
         t0 = time.perf_counter()
-        tree = cKDTree(A.bound_coords(desc, w), balanced_tree=False, compact_nodes=False)
+        tree = cKDTree(A.bound_coords(desc, w), balanced_tree=False, compact_nodes=False)  # as database.query
         tindex = time.perf_counter() - t0
         resident = (sum(getattr(desc, k).nbytes for k in ("features", "points", "kappa", "l_max", "rotation"))
                     + sum(v.nbytes for v in desc._cache.values()) + tree.data.nbytes + tree.indices.nbytes) / n

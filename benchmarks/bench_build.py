@@ -1,7 +1,7 @@
 """`mechhw build` end to end (paper Sec. 6.2-6.4): a design file to every printable file.
 
-Builds DESIGN (default: the largest bundled character's design when a design.toml of it is
-given, else configs/examples/jansen.toml) with the exact intersection check at all 72
+Builds DESIGN_OR_CHARACTER (default: the largest bundled character, configs/characters/ema_walk.toml,
+designed end to end with its file's time budget) with the exact intersection check at all 72
 phases, and times each stage. Baseline in the same run: simulating the same design over the
 360 phases the build uses (``solver.simulate``), so the ratio says how much the build costs
 beyond the kinematics it starts from. Peak memory: the process's peak resident set (manifold's
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("design", nargs="?", default=str(ROOT / "configs" / "examples" / "jansen.toml"))
+    ap.add_argument("design", nargs="?", default=str(ROOT / "configs" / "characters" / "ema_walk.toml"))
     ap.add_argument("--check-phases", type=int, default=72)
     args = ap.parse_args()
     from mechhw.design.solver import simulate

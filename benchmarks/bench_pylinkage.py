@@ -549,8 +549,8 @@ def section(info: dict, C: dict, B: dict, prof: dict) -> str:
               f"({B['pl_ens_solve'] / n * 1e6:.0f} us a member, {per_pl:.0f} ns a pose); set-up is numpy "
               f"array building only.",
               f"- mechhw single cycle: about {ms(fixed)} of fixed cost per `solve` call "
-              f"({prof['cycle'][2]:.0f} Python-level calls, mostly numpy on small arrays), then {per_phase * 1e6:.1f} us a phase; check_rank adds "
-              f"{ms(max(C['mh_solve'] - C['mh_solve_norank'], 0))} (an SVD of the spatial Jacobian). "
+              f"({prof['cycle'][2]:.0f} Python-level calls around one compiled run), then {per_phase * 1e6:.1f} us a phase; "
+              f"check_rank adds {ms(max(C['mh_solve'] - C['mh_solve_norank'], 0))} (its SVD runs once per model). "
               f"cProfile of `solve`: stages {_fmt_spots(prof['cycle'][0])}; own time {_fmt_spots(prof['cycle'][1])}.",
               f"- mechhw batch solve: numpy over all {n} x {STEPS_BATCH} poses ({per_mh:.0f} ns a pose). "
               f"cProfile: stages {_fmt_spots(prof['batch_solve'][0])}; own time "

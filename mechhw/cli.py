@@ -220,14 +220,8 @@ def _run_drive(args) -> int:
     kind = args.schedule or "constant"
     if args.cycles <= 0:
         raise InputError("--cycles", "", f"must be > 0, got {args.cycles}")
-    device = args.device
-    if args.cal:
-        from mechhw.files.device import load_device_config
-        from mechhw.jobs.calib import apply_calibration, load_calibration
-
-        device = apply_calibration(load_device_config(args.device), load_calibration(args.cal))
-    res = drive(args.design, device, rpm=args.rpm, kind=kind, cycles=args.cycles, log=args.log,
-                profile=args.profile)
+    res = drive(args.design, args.device, rpm=args.rpm, kind=kind, cycles=args.cycles, log=args.log,
+                profile=args.profile, cal=args.cal)
     if args.plot:
         write_bytes(args.plot, run_plot(res))
     print(res.summary())
@@ -235,36 +229,50 @@ def _run_drive(args) -> int:
 
 
 def _add_bench(sub) -> None:
-    p = sub.add_parser("bench", help="bench-test a motor on a design: speed, phase and torque against the simulation")
-    p.add_argument("design", help="assembly TOML whose crank the motor turns (a known load, e.g. a weighted crank)")
+    p = sub.add_parser("bench", help="bench-test a motor on a design: torque against crank phase beside the simulation")
+    p.add_argument("design", help="assembly TOML whose crank the motor turns")
     p.add_argument("--device", required=True, help="device TOML")
-    p.add_argument("--rpm", default="10,20,30", help="comma-separated crank speeds (default 10,20,30)")
-    p.add_argument("--cycles", type=float, default=2.0, help="crank revolutions per speed (default 2)")
-    p.add_argument("--out", default="bench", help="report directory: run logs, bench.json, bench.png")
+    p.add_argument("--cal", help="calibration file (CAL.toml from `mechhw calib`) of this device")
+    p.add_argument("--rpm", default="5,10,20,40", help="comma-separated crank speeds (default 5,10,20,40)")
+    p.add_argument("--cycles", type=float, default=2.0, help="crank turns measured per speed (default 2)")
+    p.add_argument("--threshold", type=float, help="binding threshold, N m above predicted (default: from the noise)")
+    p.add_argument("--out", default="bench", help="report directory: bench.csv, summary.json, PNGs, report.md")
     p.set_defaults(func=_run_bench)
 
 
 def _run_bench(args) -> int:
-    from mechhw.calib.bench import calibrated_torque_options, format_rows
-    from mechhw.files.device import load_device_config
-    from mechhw.jobs.bench import bench
+    from mechhw.jobs.bench import bench, fastest_reliable
+    from mechhw.progress import bar
 
-    try:
-        rpms = [float(x) for x in args.rpm.split(",") if x.strip()]
-    except ValueError:
-        raise InputError("--rpm", "", f"not a comma-separated list of numbers: {args.rpm!r}") from None
-    if not rpms or min(rpms) <= 0:
-        raise InputError("--rpm", "", "give one or more speeds > 0")
+    from mechhw.files.device import load_device_config
+    from mechhw.jobs.calib import apply_calibration, load_calibration
+
+    rpms = _speeds(args.rpm)
     cfg = load_device_config(args.device)
-    rows = bench(args.design, cfg, rpms, args.cycles, args.out)
-    print(format_rows(rows))
-    fits = [r.torque for r in rows if r.torque is not None]
-    if fits:
-        best = max(fits, key=lambda f: f.samples)
-        opts = calibrated_torque_options(cfg, best)
-        print(f"calibrated [options] for {cfg.source}: torque_constant = {opts['torque_constant']:.4g}, "
-              f"torque_offset = {opts['torque_offset']:.4g}")
-    print(f"report: {args.out}/bench.json, {args.out}/bench.png")
+    if args.cal:  # bad input is reported before anything starts (no progress bar, nothing written)
+        apply_calibration(cfg, load_calibration(args.cal))
+    try:
+        with bar(len(rpms), "bench") as b:
+            speeds = bench(args.design, cfg, rpms, args.cycles, args.out, cal=args.cal,
+                           threshold_Nm=args.threshold, progress=lambda k, what: b.update(1, what))
+    finally:
+        import os
+
+        if os.path.exists(os.path.join(args.out, "report.md")):
+            print(f"report: {args.out}/report.md")
+    for s in speeds:
+        f = s.figures
+        line = f"{s.rpm:g} rpm: {f['samples']} samples"
+        if "correlation" in f:
+            line += (f", correlation {f['correlation']:.3f}, largest deviation {f['max_dev_Nm']:.4f} N m at "
+                     f"{f['max_dev_phase_deg']:.0f} deg")
+            for bd in f["bindings"]:
+                line += f"; BINDING at {bd['phase_deg']:.0f} deg (+{bd['excess_Nm']:.3f} N m)"
+        if "index_ok" in f:
+            line += ", index ok" if f["index_ok"] else ", STEPS MISSED (not on the index)"
+        print(line)
+    if speeds and speeds[0].figures.get("index_ok") is not None:
+        print(f"fastest reliable speed: {fastest_reliable(speeds)} rpm")
     return 0
 
 

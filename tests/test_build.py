@@ -67,3 +67,46 @@ def test_exact_check_finds_closed_form_overlaps():
     assert [round(v, 9) for *_, v in hits] == [0.25, 0.25]
     assert intersections([cube, cube, cube], ["a", "b", "c"], place, np.array([0.0, 0.5]),
                          skip_pairs=[("a", "b"), ("c", "a")]) == []
+
+
+# ----- every bundled character, designed once per session, built into parts ---------------------------
+@pytest.fixture(scope="module", params=("pushing_man", "ema_walk", "froggy"))
+def built_character(request, tmp_path_factory):
+    from tests.bundled import CHARACTERS, designed
+
+    pytest.importorskip("manifold3d")
+    pytest.importorskip("shapely")
+    from mechhw.jobs.build import build_file
+
+    des, _ = designed(request.param, tmp_path_factory)
+    out = tmp_path_factory.mktemp(f"build_{request.param}") / "out"
+    res = build_file(CHARACTERS / f"{request.param}.toml", out, check_steps=8, progress=None, design=des)
+    return request.param, out, res, des
+
+
+def test_bundled_character_builds_watertight_parts_with_one_driver(built_character):
+    trimesh = pytest.importorskip("trimesh")
+    from tests.test_cli_build import read_motion, stem
+
+    name, out, res, des = built_character
+    phases, names, _ = read_motion(out)
+    assert len(phases) == 72
+    stls = sorted((out / "parts").glob("*.stl"))
+    assert sorted(stem(n) + ".stl" for n in names) == [p.name for p in stls]
+    for p in stls:
+        mesh = trimesh.load(p, force="mesh")
+        assert mesh.is_watertight and mesh.volume > 0, p.name
+    built = load_assembly(out / "design.toml")
+    assert [d.component for d in built.drivers()] == ["input"]
+    tr = simulate(built, steps=72)
+    assert np.isfinite(tr.states).all()
+    # every designed gear is a printed part (toothed or a disc) and every curve's mechanism is in it
+    assert {g["name"] for g in des.gears} <= set(names)
+    assert res.stats["driving_mechanisms"] == len(des.curves)
+
+
+def test_bundled_character_parts_disjoint_on_a_subset_of_phases(built_character):
+    from tests.test_cli_build import overlaps
+
+    _, out, _, _ = built_character
+    assert overlaps(out, every=9) == []

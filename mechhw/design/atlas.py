@@ -20,7 +20,7 @@ from mechhw.design import curves as cv
 from mechhw.design import database
 from mechhw.design import mechanisms as mech
 
-__all__ = ["INDEX_MIN", "bound_coords", "cached_index", "explore_shard", "merge_shards", "nearest", "shard_box"]
+__all__ = ["HARMONICS", "INDEX_MIN", "bound_coords", "cached_index", "explore_shard", "merge_shards", "nearest", "shard_box"]
 
 
 # ----- shards -----------------------------------------------------------------------------------------
@@ -82,12 +82,35 @@ def merge_shards(parts: list[database.TypeSamples], weights, radius: float,
 INDEX_MIN = 50_000  # stored curves from which query() builds (once) and uses the k-d tree
 
 
-def bound_coords(d: cv.Descriptors, weights) -> np.ndarray:
-    """(B, 8) coordinates whose squared Euclidean distances are ``curves.lower_bounds``: the
-    six weighted features and the weighted norms of the point and curvature signals."""
+HARMONICS = 3  # lowest harmonics of the point and curvature signals given their own coordinates
+
+
+def bound_coords(d: cv.Descriptors, weights, harmonics: int = HARMONICS) -> np.ndarray:
+    """(B, 6 + 2h + 2 + h + 2) coordinates whose squared Euclidean distance is a lower bound of
+    the squared metric distance, at least as tight as ``curves.lower_bounds``.
+
+    A cyclic shift multiplies every Fourier coefficient by a unit phase, so for the point
+    signal z = x + iy (DFT Z, n samples) min_l sum_k |z_k - z'_(k+l)|^2 >= 1/n sum_f
+    (|Z_f| - |Z'_f|)^2; the frequencies beyond the ``h`` lowest (both signs) and 0 are
+    bounded together by the gap of their energies. Likewise for the curvature (real rfft).
+    With no harmonics split off this is ``curves.lower_bounds``; ``harmonics=0`` splits off
+    the mean (f = 0) only.
+    """
     w = np.asarray(weights, float)
-    _, norm2 = d._spectra()
-    return np.column_stack([d.features * np.sqrt(w[:6]), np.sqrt(w[6] / d.n * norm2[0]), np.sqrt(w[7] * norm2[1])])
+    n = d.n
+    spec, norm2 = d._spectra()
+    f = np.r_[0, np.arange(1, harmonics + 1), -np.arange(1, harmonics + 1)] % n
+    Z = np.empty((len(d), len(f)))
+    for s in range(0, len(d), 100_000):  # the complex DFT of 100 k curves at a time (memory)
+        p = d.points[s:s + 100_000]
+        Z[s:s + 100_000] = np.abs(np.fft.fft(p[..., 0] + 1j * p[..., 1], axis=1)[:, f])
+    z_rest = np.sqrt(np.maximum(n * norm2[0] - (Z**2).sum(1), 0.0))
+    kf = np.arange(harmonics + 1)
+    mult = np.where((kf == 0) | (2 * kf == n), 1.0, 2.0)
+    K = np.abs(spec[2][:, kf]) * np.sqrt(mult)
+    k_rest = np.sqrt(np.maximum(n * norm2[1] - (K**2).sum(1), 0.0))
+    cz, ck = np.sqrt(w[6]) / n, np.sqrt(w[7] / n)
+    return np.column_stack([d.features * np.sqrt(w[:6]), cz * Z, cz * z_rest, ck * K, ck * k_rest])
 
 
 def cached_index(db, key, sub: cv.Descriptors, w):
@@ -113,7 +136,7 @@ def nearest(query: cv.Descriptors, db: cv.Descriptors, weights, k: int = 5, inde
     w = np.asarray(weights, float)
     query, db = cv._common(query, db)
     k = min(int(k), len(db))
-    phi = bound_coords(query, w)[0]
+    phi = bound_coords(query, w, (index.m - 10) // 3)[0]  # the tree's harmonics: 10 + 3h coordinates
     m = min(len(db), max(k, int(candidates)))
     first = np.atleast_1d(index.query(phi, k=m)[1])
     d2 = cv._exact_sq(query, db, w, first)

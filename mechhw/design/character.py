@@ -30,6 +30,9 @@ import numpy as np
 from mechhw.design import mechanisms as mech
 from mechhw.design.assembly import Assembly, Component, Marker, Pin, PointRef
 from mechhw.design.placement import Similarity, place_assembly
+from mechhw.design.fit import curve_distance
+from mechhw.design.gear_snap import MIN_TEETH, min_distance, snap_options  # noqa: F401  (snap_options: API)
+from mechhw.design.printable import crank_lower_bounds, crank_problem, printable_start as _printable_start
 from mechhw.design.synthesis import Infeasible, optimize
 from mechhw.errors import AssemblyError, DesignError, InputError  # noqa: F401  (DesignError: part of this API)
 
@@ -38,7 +41,7 @@ GEARBOX_WIDTH = 3.0  # default gear box: this many curve spans wide ...
 GEARBOX_HEIGHT = 2.0  # ... this many tall ...
 GEARBOX_GAP = 0.25  # ... its top this many spans below the curve's lowest point
 COMPACT_WEIGHT = 0.02  # ranking: rms (mm) + this x mechanism extent (mm): 50 mm larger ~ 1 mm worse
-MIN_TEETH = 17
+_RANK_T = np.arange(180) / 180  # rev: phases of a lifted match's re-measured curve
 SCALE_RANGE = (0.2, 5.0)  # placement scale of a database mechanism (it is drawn 20-80 mm across)
 
 
@@ -382,21 +385,19 @@ class CurveDesign:
     fit_phases: np.ndarray | None = None  # (m,) mechanism phase of each target point (timed curves)
 
 
-def _feasible(type_name, box, module, full):
+def _feasible(type_name, box, module, full, profile=None):
     mt = mech.get(type_name)
 
     def check(theta):
         p, sim = full(theta)
         if not SCALE_RANGE[0] <= sim.scale <= SCALE_RANGE[1]:
             return f"placement scale {sim.scale:.3g} outside {SCALE_RANGE}"
-        r = mt.check(p)
-        if r:
+        if r := (mt.check(p) or crank_problem(type_name, p, sim.scale, module, profile)):
             return r
         need = min_distance(type_name, module)
         if sim.scale * p[0] < need:
             return f"gear shafts {sim.scale * p[0]:.1f} mm apart, under the {need:.1f} mm that {MIN_TEETH}-tooth gears need"
-        c, rad = gear_discs(type_name, p, sim, module)
-        ex = box.excess(c, rad)
+        ex = box.excess(*gear_discs(type_name, p, sim, module))
         return f"a gear leaves the gear box by {ex:.1f} mm" if ex > 0 else None
 
     return check
@@ -415,8 +416,9 @@ def _extents(type_name: str, P, sims) -> np.ndarray:
     return out
 
 
-def _opt(build, theta, target, feasible, marker, iters, limit, phases=None):
-    lo = np.full(len(theta), -np.inf)
+def _opt(build, theta, target, feasible, marker, iters, limit, phases=None, lo=None):
+    lo = np.full(len(theta), -np.inf) if lo is None else lo
+    theta = np.maximum(theta, lo)  # a start under a crank bound is lifted onto it
     hi = np.full(len(theta), np.inf)
     return optimize(build, theta, lo, hi, target, marker=marker, timing=phases is not None, phases=phases,
                     feasible=feasible,
@@ -436,18 +438,23 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     arc = arc_phases(act.curve, act.phases) if act.timed else None
     matches = database.query(db, Q, k=pool, anchor=box.center, types=types, per_type=max(4, pool // 8),
                              both_directions=not act.timed)
-    ok, worst, small = [], np.inf, 0
-    for m in matches:
+    ok, worst, small, prof = [], np.inf, 0, ch.print_profile
+    for m in matches:  # cranks too short to print are lengthened; the fits recover the curve
+        q = _printable_start(m.type, m.params, m.similarity.scale, ch.module, prof)
+        if not np.array_equal(q, m.params):  # rank it by the curve it now traces
+            m.params, d = q, curve_distance(Q, m.similarity.apply(mech.get(m.type).trace(q, _RANK_T)[:, :2]))
+            m.rms = float(np.sqrt(np.mean(d ** 2)))
         c, rad = gear_discs(m.type, m.params, m.similarity, ch.module)
         ex = box.excess(c, rad)
         tiny = not (SCALE_RANGE[0] <= m.similarity.scale <= SCALE_RANGE[1]
-                    and m.similarity.scale * m.params[0] >= min_distance(m.type, ch.module))
+                    and m.similarity.scale * m.params[0] >= min_distance(m.type, ch.module)
+                    and not crank_problem(m.type, m.params, m.similarity.scale, ch.module, prof))
         small += bool(tiny and ex <= 0)
         worst = min(worst, ex) if not tiny else worst
         if ex <= 0 and not tiny:
             ok.append(m)
     if not ok:
-        why = (f"{small} are too small for gears of {MIN_TEETH} teeth on module {ch.module:g} mm, "
+        why = (f"{small} are too small for gears of {MIN_TEETH} teeth on module {ch.module:g} mm or crank pins, "
                if small else "") + (f"the best of the others leaves the box by {worst:.1f} mm"
                                     if np.isfinite(worst) else "no other is left")
         raise DesignError(f"actuation {act.name!r}: none of the {len(matches)} closest database mechanisms fits the "
@@ -466,11 +473,12 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     for m in ok[:refine]:
         build = mechanism_builder(m.type, act.name)
         th0 = np.concatenate([m.params, m.similarity.to_vector()])
-        feas = _feasible(m.type, box, ch.module, build.full)
+        feas = _feasible(m.type, box, ch.module, build.full, prof)
         if feas(th0):
             continue
         try:
-            r = _opt(build, th0, Q, feas, "P", 12, 0.25 * budget / refine, arc)
+            lo = crank_lower_bounds(mech.get(m.type).param_names, build.free, th0, prof)
+            r = _opt(build, th0, Q, feas, "P", 12, 0.25 * budget / refine, arc, lo)
         except (AssemblyError, Infeasible):
             continue
         p, sim = build.full(r.params)
@@ -484,10 +492,11 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     type_name, th = best
     mbuild = mechanism_builder(type_name, act.name, z=layer * ch.face_width)
     cbuild = chain_builder(ch, chain, act, mbuild, z=layer * ch.face_width)
-    feas = _feasible(type_name, box, ch.module, mbuild.full)
+    feas = _feasible(type_name, box, ch.module, mbuild.full, prof)
     left = max(0.5, budget - (clock() - t0))
     try:
-        r2 = _opt(cbuild, th, act.curve, feas, act.name, 12, 0.5 * left, arc)
+        r2 = _opt(cbuild, th, act.curve, feas, act.name, 12, 0.5 * left, arc,
+                  crank_lower_bounds(mech.get(type_name).param_names, mbuild.free, th, prof))
     except (AssemblyError, Infeasible) as e:
         raise DesignError(f"actuation {act.name!r}: {type_name} pinned to part {chain.b!r}: {e}") from None
     # snap the gears to integer teeth on the module; the world shaft distance is then fixed
@@ -497,7 +506,7 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
                                     sim.scale * mech.pitch_radii(mt.gear_ratio, p[0])[0], ch.module):
         fbuild = mechanism_builder(type_name, act.name, z=layer * ch.face_width, fixed={0: dist})
         th_f = np.concatenate([np.delete(p, 0), sim.to_vector()])
-        ffeas = _feasible(type_name, box, ch.module, fbuild.full)
+        ffeas = _feasible(type_name, box, ch.module, fbuild.full, prof)
         why = ffeas(th_f)
         if not why:
             break
@@ -507,7 +516,8 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     fcb = chain_builder(ch, chain, act, fbuild, z=layer * ch.face_width)
     left = max(0.5, budget - (clock() - t0))
     try:
-        r3 = _opt(fcb, th_f, act.curve, ffeas, act.name, 10, left, arc)
+        r3 = _opt(fcb, th_f, act.curve, ffeas, act.name, 10, left, arc,
+                  crank_lower_bounds(mt.param_names, fbuild.free, th_f, prof))
     except (AssemblyError, Infeasible) as e:
         raise DesignError(f"actuation {act.name!r}: {type_name} with {teeth} teeth: {e}") from None
     p, sim = fbuild.full(r3.params)
@@ -543,45 +553,6 @@ def _passing_phases(closest, fitted, wanted) -> np.ndarray:
 
 def _box_text(box: GearBox) -> str:
     return f"{box.size[0]:.0f} x {box.size[1]:.0f} mm at ({box.center[0]:.0f}, {box.center[1]:.0f})"
-
-
-def snap_options(ratio: float, distance: float, r1: float, module: float) -> list:
-    """Teeth of a mechanism's gears for omega2/omega1 = ratio (exact) near pitch radius r1 (mm) at
-    shaft distance (mm), with the shaft distance they need, nearest first: [((z1, z2), m (z1 + z2) / 2)]
-    for a direct pair (negative ratio); [((z1, z2, z_idler), distance)] with an idler (positive)."""
-    from fractions import Fraction
-
-    from mechhw.design.gears.involute import idler_teeth
-
-    q = Fraction(abs(ratio)).limit_denominator(100)  # r1 / r2 = |ratio|: z1 = k num, z2 = k den
-    P, Q = q.numerator, q.denominator
-    k_min = -(-MIN_TEETH // min(P, Q))
-    if ratio < 0:
-        k0 = max(k_min, round(2 * distance / (module * (P + Q))))
-        ks = sorted({max(k_min, k0 + dk) for dk in (0, -1, 1, -2, 2)}, key=lambda k: abs(k - k0))
-        return [((k * P, k * Q), module * k * (P + Q) / 2) for k in ks]
-    out = []
-    for k in range(max(k_min, round(2 * r1 / (module * P))), k_min - 1, -1):
-        z1, z2 = k * P, k * Q
-        if distance > module * (z1 + z2) / 2 + 2 * module + 1.0:
-            out.append(((z1, z2, idler_teeth((0, 0), z1, (distance, 0), z2, module, MIN_TEETH)), distance))
-        if len(out) == 3:
-            break
-    if not out:
-        raise DesignError(f"gear pair of ratio {ratio:+g}: shafts {distance:.1f} mm apart leave no room for "
-                          f"gears of {MIN_TEETH}+ teeth and an idler on module {module:g} mm")
-    return out
-
-
-def min_distance(type_name: str, module: float) -> float:
-    """Smallest world shaft distance (mm) of a geared type whose gears have MIN_TEETH or more."""
-    from fractions import Fraction
-
-    ratio = mech.get(type_name).gear_ratio
-    q = Fraction(abs(ratio)).limit_denominator(100)
-    k = -(-MIN_TEETH // min(q.numerator, q.denominator))
-    d = module * k * (q.numerator + q.denominator) / 2
-    return d if ratio < 0 else d + 2 * module + 1.0 + module * MIN_TEETH
 
 
 def mechanism_gears(cd: CurveDesign, module: float) -> dict:

@@ -50,7 +50,7 @@ class Design:
     seconds: dict  # stage -> s
 
 
-def timing_profile(cd: CurveDesign, phases) -> None:
+def timing_profile(cd: CurveDesign, phases, harmonics: int = TIMING_HARMONICS) -> None:
     """The phase profile input -> mechanism phase that meets the curve's timing (sets cd.profile, cd.phase0).
 
     ``phases`` (m,) rev: the mechanism phase each target point was fitted at (its arc-length phase
@@ -66,7 +66,7 @@ def timing_profile(cd: CurveDesign, phases) -> None:
         raise DesignError(f"actuation {act.name!r}: the fitted mechanism passes the curve's points against "
                           "their timing order; cannot time it with a gear pair")
     g = u - t  # periodic part (the fit's phases wrap once per cycle): a few harmonics, least squares
-    k = np.arange(1, TIMING_HARMONICS + 1)
+    k = np.arange(1, harmonics + 1)
     basis = lambda x: np.concatenate([np.ones((len(x), 1)), np.cos(2 * np.pi * np.outer(x, k)),
                                       np.sin(2 * np.pi * np.outer(x, k))], 1)
     coef = np.linalg.lstsq(basis(t), g, rcond=None)[0]
@@ -116,13 +116,21 @@ def _nc_pair(cd: CurveDesign, module: float):
     from mechhw.design.gears.noncircular import NoncircularPair
     from mechhw.errors import ProfileError
 
-    for scale in (1.0, 1.5, 2.0, 3.0, 4.0):  # the smallest centre distance whose pitch curves take the teeth
-        pair = NoncircularPair(cd.profile, scale * module * NC_DISTANCE_TEETH / 2)
-        try:
-            n, m = pair.fit_teeth(module=module)
-            break
-        except ProfileError as e:
-            err = e
+    # the smallest centre distance whose pitch curves take the teeth; failing every one, a gentler
+    # profile (fewer harmonics of the wanted timing) is tried
+    for harmonics in range(TIMING_HARMONICS, 0, -1):
+        if harmonics < TIMING_HARMONICS and cd.fit_phases is not None:
+            timing_profile(cd, cd.fit_phases, harmonics)
+        for scale in (1.0, 1.5, 2.0, 3.0, 4.0):
+            pair = NoncircularPair(cd.profile, scale * module * NC_DISTANCE_TEETH / 2)
+            try:
+                n, m = pair.fit_teeth(module=module)
+                break
+            except ProfileError as e:
+                err = e
+        else:
+            continue
+        break
     else:
         raise DesignError(f"actuation {cd.actuation.name!r}: its timing pair cannot be made: {err}") from None
     r1, r2 = pair.radii(np.linspace(0, 1, 721))

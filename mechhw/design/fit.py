@@ -170,17 +170,38 @@ _BLAS_SYMBOLS = ("openblas_set_num_threads", "openblas_set_num_threads64_", "sci
                  "scipy_openblas_set_num_threads64_")
 
 
-def _openblas_setters() -> list:
-    """(set, get) ctypes functions of every OpenBLAS loaded in this process (Linux; else none)."""
-    out = []
+class _PhdrInfo(ctypes.Structure):
+    """The head of glibc's ``struct dl_phdr_info``: enough for the loaded object's name."""
+
+    _fields_ = [("addr", ctypes.c_void_p), ("name", ctypes.c_char_p), ("phdr", ctypes.c_void_p),
+                ("phnum", ctypes.c_uint16)]
+
+
+def _loaded_openblas() -> list[str]:
+    """Paths of the OpenBLAS libraries loaded in this process, from the dynamic loader
+    (``dl_iterate_phdr``); empty where there is none or no such call (not Linux)."""
+    names: list[str] = []
+
+    def visit(info, size, data):
+        name = info.contents.name
+        if name and b"openblas" in name.lower():
+            names.append(name.decode(errors="replace"))
+        return 0
+
     try:
-        with open("/proc/self/maps") as fh:
-            paths = sorted({ln.split()[-1] for ln in fh if "openblas" in ln.lower() and ".so" in ln})
-    except OSError:
-        return out
-    for path in paths:
+        callback = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(_PhdrInfo), ctypes.c_size_t, ctypes.c_void_p)(visit)
+        ctypes.CDLL(None).dl_iterate_phdr(callback, None)
+    except (OSError, AttributeError):
+        return []
+    return sorted(set(names))
+
+
+def _openblas_setters() -> list:
+    """(set, get) thread-count functions of every OpenBLAS loaded in this process."""
+    out = []
+    for path in _loaded_openblas():
         try:
-            lib = ctypes.CDLL(path)
+            lib = ctypes.CDLL(path)  # already loaded: the same handle, nothing is read
         except OSError:
             continue
         for name in _BLAS_SYMBOLS:

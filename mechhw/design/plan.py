@@ -28,8 +28,8 @@ from mechhw.design.model import Model, Params
 
 from mechhw.design import plan_program
 from mechhw.design.plan_program import ANGLE as _ANGLE, DYAD as _DYAD, FIXED as _FIXED, FIXPOS as _FIXPOS
-from mechhw.design.plan_program import NARGS as _NARGS, PIN_ALPHA as _PIN_ALPHA, RPR as _RPR, RRP as _RRP
-from mechhw.design.plan_program import TWO as _TWO
+from mechhw.design.plan_program import NARGS as _NARGS, PHASE as _PHASE, PIN_ALPHA as _PIN_ALPHA, RPR as _RPR
+from mechhw.design.plan_program import RRP as _RRP, TWO as _TWO
 
 
 @dataclasses.dataclass
@@ -46,8 +46,9 @@ class Plan:
     """Closed-form steps of one topology and their compiled form.
 
     ``ops (n, 10) int64``: one row per geometric step (opcode, then its indices);
-    ``angle_comps (K,)``: components whose phase the numpy phase stage gives (column k of
-    the angle array); ``placed (N,) bool``: components whose phase is taken from points.
+    ``angle_comps (K,)``: components other than fixed bodies whose phase the numpy phase
+    stage gives (column k of the angle array); ``placed (N,) bool``: components whose
+    phase is taken from points.
     """
 
     steps: list[Step]
@@ -57,7 +58,7 @@ class Plan:
     angle_comps: np.ndarray = None
     placed: np.ndarray = None
     profile: np.ndarray = None  # (nph,) bool: phase connections with a profile
-    drivers_only: bool = False  # the phase stage is the drivers' angles, in driver order
+    drivers_only: bool = False  # the angle array is the driver angles (no profiled gear)
     check_profile: np.ndarray = None  # profile phase rows the plan did not construct
     topo: tuple = ()  # the index arrays the compiled loop takes, contiguous int64
 
@@ -175,7 +176,7 @@ def build_plan(model: Model) -> Plan:
                 steps.append(Step("rpr", (i,), (li[0][0], li[0][1], int(pa), k)))
                 pose[i] = alpha[i] = progress = True
     plan = Plan(steps, pose.copy(), bool(pose.all()))
-    _compile(m, plan, angle)
+    _compile(m, plan)
     return plan
 
 
@@ -184,16 +185,32 @@ def _distinct_pair(links):
     return next(((a, b) for i, a in enumerate(links) for b in links[i + 1:] if a[0] != b[0]), None)
 
 
-def _compile(m: Model, plan: Plan, angle: np.ndarray) -> None:
+def _compile(m: Model, plan: Plan) -> None:
     """Flatten the geometric steps into ``plan.ops``; note which phases come from angles."""
-    col = {int(c): k for k, c in enumerate(np.flatnonzero(angle))}
-    plan.angle_comps = np.flatnonzero(angle)
+    # fixed bodies take their phase from their own row (_FIXED), not from the angle array;
+    # without profiled (non-circular) gears the compiled loop takes every gear phase from
+    # the driver angles itself (_PHASE), and the angle array is the driver angles
+    angle_steps = [st for st in plan.steps if st.kind in ("alpha_driver", "alpha_phase")]
+    plan.drivers_only = not any(st.kind == "alpha_phase" and m.ph_profile[st.args[0]] is not None
+                                for st in angle_steps)
+    if plan.drivers_only:
+        plan.angle_comps = np.asarray(m.drv_comp, np.int64)
+        col = {}
+    else:
+        plan.angle_comps = np.array([st.comps[0] for st in angle_steps], np.int64)
+        col = {int(c): k for k, c in enumerate(plan.angle_comps)}
     placed = np.zeros(m.n_comp, bool)
     rows = []
     for n, st in enumerate(plan.steps):
         k, a = st.kind, st.args
         if k == "fixed":
             rows.append((_FIXED, st.comps[0], a[0]))
+        elif k == "alpha_driver" and plan.drivers_only:
+            rows.append((_ANGLE, st.comps[0], a[0]))
+        elif k == "alpha_phase" and plan.drivers_only:
+            j, inverse = a
+            src = int(m.ph_a[j]) if inverse else int(m.ph_b[j])
+            rows.append((_PHASE, st.comps[0], j, src, int(bool(inverse))))
         elif k in ("alpha_driver", "alpha_phase"):
             rows.append((_ANGLE, st.comps[0], col[st.comps[0]]))
         elif k == "pose_fixedpos":
@@ -217,10 +234,6 @@ def _compile(m: Model, plan: Plan, angle: np.ndarray) -> None:
         ops[r, : len(row)] = row
     plan.ops, plan.placed = ops, placed
     plan.profile = np.array([f is not None for f in m.ph_profile], bool)
-    phase_steps = [st for st in plan.steps if st.kind in ("fixed", "alpha_driver", "alpha_phase")]
-    plan.drivers_only = len(phase_steps) == len(m.drv_comp) and all(
-        st.kind == "alpha_driver" and st.args[0] == n and st.comps[0] == plan.angle_comps[n]
-        for n, st in enumerate(phase_steps))
     # rows that hold by construction (the plan placed a body on them) need no check; the
     # others (redundant pins, the second pin of a body placed from two points, ...) do
     pin_of = {}

@@ -19,7 +19,7 @@ except ImportError:  # pragma: no cover - numba is a core dependency; the same c
         return args[0] if args and callable(args[0]) else (lambda f: f)
 
 # opcodes of the compiled program; one row of ``Plan.ops`` per geometric step
-FIXED, ANGLE, FIXPOS, PIN_ALPHA, TWO, DYAD, RRP, RPR = range(8)
+FIXED, ANGLE, FIXPOS, PIN_ALPHA, TWO, DYAD, RRP, RPR, PHASE = range(9)
 NARGS = 10
 NO_STATES = np.zeros((1, 1, 1, 3))  # ``init`` when the drawn pose is the start value
 NO_TOL = np.zeros(0)  # ``tol`` when no member's first failure is wanted
@@ -141,6 +141,13 @@ def run(ops, kc, pin_a, pin_b, pol_a, pol_b, pol_chk, ph_a, ph_b, ph_chk, drv, d
                 elif k == ANGLE:
                     c = ops[n, 1]
                     A[c] = ang[b, t, ops[n, 2]]
+                    R[c] = np.cos(A[c]) + 1j * np.sin(A[c])
+                elif k == PHASE:  # a gear pair: phase a = offset + ratio * phase b
+                    c, j, src = ops[n, 1], ops[n, 2], ops[n, 3]
+                    if ops[n, 4] == 1:  # b from a
+                        A[c] = (A[src] - ph_off[b, j]) / ph_ratio[b, j]
+                    else:
+                        A[c] = ph_off[b, j] + ph_ratio[b, j] * A[src]
                     R[c] = np.cos(A[c]) + 1j * np.sin(A[c])
                 elif k == FIXPOS:
                     c, i = ops[n, 1], ops[n, 2]

@@ -214,11 +214,6 @@ def prepare(model: Model) -> Prepared:
     return prep
 
 
-def _form(model: Model):
-    prep = prepare(model)
-    return prep.form, prep.plan
-
-
 def _solve_plan(model: Model, prep: Prepared, t: np.ndarray, check_rank: bool) -> BatchResult:
     """``solve`` where the closed-form plan places every component: one compiled run.
 

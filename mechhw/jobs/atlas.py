@@ -12,6 +12,8 @@ dask is optional: ``pip install 'mechhw[atlas]'`` (``dask[distributed]``).
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import logging
 import math
 from typing import Callable
 
@@ -24,9 +26,10 @@ from mechhw.errors import require
 __all__ = ["cluster_client", "run_tasks", "task_keys", "build_atlas"]
 
 
-def task_keys(types, shards: int, seed: int) -> list[tuple[str, str, int]]:
-    """(key, type, shard) of every task, in merge order. Keys are unique per build parameters."""
-    return [(f"mechhw-explore-{t}-s{seed}-{j}of{shards}", t, j) for t in types for j in range(shards)]
+def task_keys(types, shards: int, seed: int, tag: str = "") -> list[tuple[str, str, int]]:
+    """(key, type, shard) of every task, in merge order. ``tag`` (a digest of the other build
+    parameters) keeps two different builds on one cluster from sharing a key."""
+    return [(f"mechhw-explore-{t}-s{seed}-{j}of{shards}{tag}", t, j) for t in types for j in range(shards)]
 
 
 @contextlib.contextmanager
@@ -39,7 +42,8 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None, pro
             yield client
         return
     with distributed.LocalCluster(n_workers=int(workers or 1), threads_per_worker=1, processes=processes,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+                                  dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+            distributed.Client(cluster) as client:
         yield client
 
 
@@ -90,7 +94,9 @@ def build_atlas(types=None, max_per_type: int | None = 3000, seed: int = 0, radi
     kwargs = dict(max_curves=cap if cap is not None else 10**9, radius=radius, seed=seed, **explore_kwargs)
     if cap is None:
         kwargs.setdefault("max_probes", 10**12)
-    tasks = task_keys(types, shards, seed)
+    plain = {k: v for k, v in sorted(kwargs.items()) if not callable(v)}
+    tag = "-" + hashlib.sha1(repr((plain, np.asarray(metric.weights, float).tobytes())).encode()).hexdigest()[:10]
+    tasks = task_keys(types, shards, seed, tag)
     results = run_tasks(tasks, metric.weights, kwargs, client, progress)
     merged = [design_atlas.merge_shards([results[k] for k, tt, _ in tasks if tt == t], metric.weights, radius,
                                     max_per_type) for t in types]

@@ -314,10 +314,13 @@ def _is_character(path) -> bool:
     return "actuations" in data or "body" in data
 
 
-def _load(path, log):
-    """(assembly, polygons {part: (k, 2)}, thickness {part: mm}, modules {gear: mm}, profile, stats, character)."""
+def _load(path, log, designed=None):
+    """(assembly, polygons {part: (k, 2)}, thickness {part: mm}, modules {gear: mm}, profile, stats, character);
+    ``designed``: the character's ``drivetrain.Design`` when it was designed already."""
     path = Path(path)
-    if _is_character(path):
+    if designed is not None:
+        ch, des = designed.character, designed
+    elif _is_character(path):
         from mechhw.design.drivetrain import design
         from mechhw.files import database as dbfile
         from mechhw.files.character import load_character
@@ -325,6 +328,7 @@ def _load(path, log):
         ch = load_character(path)
         log(f"design {ch.name}: {len(ch.actuations)} curve(s)")
         des = design(ch, dbfile.default_database())
+    if designed is not None or _is_character(path):
         polys = {p.name: np.asarray(p.outline, float)[:, :2] for p in ch.parts if getattr(p, "outline", None) is not None}
         thick = {p.name: float(p.thickness) for p in ch.parts if getattr(p, "thickness", None)}
         modules = {g["name"]: float(g["module"]) for g in des.gears if "module" in g}
@@ -337,8 +341,11 @@ def _load(path, log):
 
 
 def build_file(path, out, profile: PrintProfile | None = None, check_steps: int = MOTION_STEPS,
-               walls: list[int] | None = None, progress=print, clock=time.perf_counter) -> BuildResult:
+               walls: list[int] | None = None, progress=print, clock=time.perf_counter, design=None) -> BuildResult:
     """Build the character or design file ``path`` into ``out`` (see the module doc).
+
+    ``design``: the ``drivetrain.Design`` of the character ``path`` when it is designed already
+    (it is then not designed again).
 
     ``check_steps`` of the 72 motion phases are intersected exactly (evenly spaced, phase 0
     first); ``walls`` overrides the automatic choice of support-wall slices; ``progress(msg)``
@@ -360,7 +367,7 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     log = progress or (lambda msg: None)
     sec: dict[str, float] = {}
     t0 = clock()
-    src, polys, thick_in, modules, prof, n_mech = _load(path, log)
+    src, polys, thick_in, modules, prof, n_mech = _load(path, log, design)
     prof = profile or prof
     # a gap holds a pin's head under one layer and another pin's cap over the layer below, side by side in z
     gap = prof.head_height * 2 + prof.axial_clearance * 3

@@ -13,10 +13,10 @@ from mechhw.progress import stage
 
 __all__ = ["example", "run"]
 
-# the design `mechhw demo` builds: a bundled example of the checkout (none of the bundled characters
-# builds yet: their geared mechanisms put a crank pin closer to its gear's shaft than a pin and a
-# shaft can print)
-BUILD = Path(__file__).resolve().parents[2] / "configs" / "examples" / "geared_fivebar.toml"
+# the character `mechhw demo` designs and builds: the bundled character of the checkout with the
+# fewest components (froggy: 3 driving mechanisms, its gear box inside the body)
+BUILD = Path(__file__).resolve().parents[2] / "configs" / "characters" / "froggy.toml"
+BUILD_RPM = 10.0  # the built character on the simulated servo: one cycle at this speed
 
 
 def example(name: str) -> Path:
@@ -53,7 +53,8 @@ def run(out, clock=time.perf_counter) -> int:
         res = drive(example("fourbar.toml"), servo, rpm=30.0, cycles=3, log=d / "run.csv")
         write_bytes(d / "run.png", run_plot(res))
         print("  " + res.summary() + f", plot {d / 'run.png'}")
-    with stage(f"build {BUILD.name} into printable parts, then drive the built design on the simulated servo"):
+    with stage(f"design and build the character {BUILD.stem} into printable parts, then drive it on the "
+               "simulated servo"):
         from mechhw.jobs.build import build_file
 
         b = out / "build"
@@ -61,7 +62,7 @@ def run(out, clock=time.perf_counter) -> int:
         print("  " + res.summary())
         print(f"  report {b / 'report.md'}, parts in {b / 'parts'}/, motion {b / 'motion.csv'}, "
               f"animation {b / 'animation.gif'}")
-        run = drive(b / "design.toml", servo, rpm=30.0, cycles=1, log=b / "drive" / "run.csv")
+        run = drive(b / "design.toml", servo, rpm=BUILD_RPM, cycles=1, log=b / "drive" / "run.csv")
         write_bytes(b / "drive" / "run.png", run_plot(run))
         print("  " + run.summary() + f", plot {b / 'drive' / 'run.png'}")
     print(f"demo done in {clock() - t0:.1f} s: outputs in {out}/")

@@ -216,7 +216,7 @@ def open_device(cfg: DeviceConfig, traj: Trajectory | None = None, design=None) 
 
 
 def drive(design, device, rpm: float | None = None, kind: str = "constant", cycles: float = 1.0,
-          log=None, profile=None) -> DriveResult:
+          log=None, profile=None, cal=None) -> DriveResult:
     """Simulate ``design`` (an assembly TOML), plan a schedule and run it on ``device``.
 
     A simulated device (``port = "sim"``) without its own load turns the design's
@@ -224,6 +224,11 @@ def drive(design, device, rpm: float | None = None, kind: str = "constant", cycl
     """
     design = Path(design)
     cfg = device if isinstance(device, DeviceConfig) else load_device_config(device)
+    if cal is not None:  # CAL.toml (mechhw calib): applied, and its motor friction joins the prediction
+        from mechhw.jobs.calib import apply_calibration, load_calibration
+
+        cal = load_calibration(cal)
+        cfg = apply_calibration(cfg, cal)
     traj = simulate(load_assembly(design), steps=360)
     prof = load_profile(profile) if isinstance(profile, (str, Path)) else profile
     schedule = plan(traj, cfg, kind, rpm, cycles, prof)
@@ -244,4 +249,8 @@ def drive(design, device, rpm: float | None = None, kind: str = "constant", cycl
     acc_cmd = np.gradient(schedule.velocity_rps, schedule.time_s)
     acc = np.interp(t, schedule.time_s, acc_cmd)
     pred = sc.Dynamics1D(traj).torque(meas, vel, acc)
+    if cal is not None:
+        from mechhw.jobs.calib import motor_friction
+
+        pred = pred + motor_friction(cfg, cal, vel)
     return DriveResult(cfg.name, schedule, t, cmd, meas, vel, tq, pred, log)

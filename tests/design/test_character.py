@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,10 +26,8 @@ from mechhw.design.character import (
 )
 from mechhw.errors import InputError
 
-ROOT = Path(__file__).resolve().parents[2]
-CHARACTERS = ROOT / "configs" / "characters"
-BUNDLED = ("pushing_man", "ema_walk", "froggy")
-TEST_TIME_LIMIT = 600.0  # s per curve: never reached, so the iteration caps decide and the results repeat
+from tests.bundled import BUNDLED, CHARACTERS, ROOT
+from tests.bundled import designed as designed_once
 
 
 # ----- model -----------------------------------------------------------------------------------------
@@ -155,11 +152,7 @@ def test_chains_name_what_is_wrong(change, field, word):
 # ----- bundled characters, designed end to end ------------------------------------------------------------
 @pytest.fixture(scope="module", params=BUNDLED)
 def designed(request, tmp_path_factory):
-    from mechhw.jobs.design import design_file
-
-    out = tmp_path_factory.mktemp(request.param)
-    design_file(CHARACTERS / f"{request.param}.toml", out, progress=False, time_limit=TEST_TIME_LIMIT)
-    return request.param, out
+    return request.param, designed_once(request.param, tmp_path_factory)[1]
 
 
 def _load(out):
@@ -291,3 +284,58 @@ def test_mesh_part_gives_its_outline_and_thickness(tmp_path):
     assert lo == pytest.approx([-10, -2]) and hi == pytest.approx([10, 10])
     mass, com, _ = body.mass_properties()
     assert mass == pytest.approx(1.24e-6 * 20 * 12 * 6) and com == pytest.approx([0, 4])
+
+
+# ----- printable crank pins --------------------------------------------------------------------------------
+def test_min_crank_radius_keeps_pin_head_and_shaft_head_apart():
+    """Under a gear, the crank pin's head (pin radius + clearance + head margin) and the shaft's
+    head (shaft radius + clearance + head margin) lie side by side: at the bound their discs are
+    exactly the in-layer clearance apart (shapely), and the pin's hole keeps min_wall from the bore."""
+    shapely = pytest.importorskip("shapely")
+    from mechhw.design.printable import min_crank_radius
+    from mechhw.design.printing import PrintProfile
+
+    for prof in (PrintProfile(), PrintProfile(pin_diameter=4.0, shaft_diameter=6.0, head_margin=2.0)):
+        r = min_crank_radius(prof)
+        pin_head = prof.pin_diameter / 2 + prof.pin_clearance + prof.head_margin
+        shaft_head = prof.shaft_diameter / 2 + prof.shaft_clearance + prof.head_margin
+        gap = shapely.Point(r, 0).buffer(pin_head, quad_segs=256).distance(shapely.Point(0, 0).buffer(shaft_head, quad_segs=256))
+        assert gap == pytest.approx(max(0.5, 2 * prof.pin_clearance), abs=1e-3)
+        wall = r - (prof.pin_diameter / 2 + prof.pin_clearance) - (prof.shaft_diameter / 2 + prof.shaft_clearance)
+        assert wall >= prof.min_wall
+    assert min_crank_radius(PrintProfile()) == pytest.approx(2.9 + 3.4 + 0.5)
+
+
+def test_crank_problem_names_the_crank_on_either_side_of_its_bounds():
+    from mechhw.design import mechanisms as mech
+    from mechhw.design.printable import crank_problem
+
+    mt = mech.get("geared_fivebar_r-1")
+    p = mt.params(distance=40.0, crank1=10.0, crank2=10.0)
+    assert crank_problem(mt.name, p, 1.0, 1.5) is None
+    assert "crank1" in crank_problem(mt.name, mt.params(distance=40.0, crank1=6.79), 1.0, 1.5)
+    assert crank_problem(mt.name, mt.params(distance=40.0, crank1=6.81), 1.0, 1.5) is None
+    # ratio -1 at 40 mm: pitch radii 20 mm; the mate's tip circle leaves 20 - 1.5; the head 2.9 + 0.5
+    assert crank_problem(mt.name, mt.params(distance=40.0, crank2=15.09), 1.0, 1.5) is None
+    assert "crank2" in crank_problem(mt.name, mt.params(distance=40.0, crank2=15.11), 1.0, 1.5)
+    # a placement scale multiplies every length: 3.5 mm in the mechanism frame is 7 mm in the world
+    assert crank_problem(mt.name, mt.params(distance=40.0, crank1=3.5, crank2=3.5), 2.0, 1.5) is None
+
+
+def test_designed_cranks_are_printable(designed):
+    """Every bundled design's crank pins (design.json parameters x placement scale) keep the
+    bounds derived from the default print profile, after the fit, the re-fit and the snap."""
+    from mechhw.files.character import load_character
+
+    name, out = designed
+    module = load_character(CHARACTERS / f"{name}.toml").module
+    info = json.loads((out / "design.json").read_text())
+    for c in info["curves"]:
+        s, p = c["placement"]["scale"], c["parameters"]
+        ratio = float(c["type"].rsplit("_r", 1)[1])
+        span = s * p["distance"] * (1.0 if ratio < 0 else 2.0 / 3.0)  # a positive ratio leaves room for an idler
+        r1 = span * abs(ratio) / (1 + abs(ratio))  # r1 + r2 = span, r1 / r2 = |ratio|
+        for k, r in (("crank1", r1), ("crank2", span - r1)):
+            w = s * p[k]
+            assert w >= 6.8 * 0.9999, (c["name"], k, w)
+            assert w <= r - module - 2.9 - 0.5 + 1e-6, (c["name"], k, w)

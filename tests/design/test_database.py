@@ -217,8 +217,8 @@ def test_a_truncated_file_is_bad_input_when_mapped(db, tmp_path):
 
 def test_kd_tree_nearest_equals_the_brute_force_top_k():
     """The indexed query (k-d tree over the lower-bound coordinates) against the exact distances
-    to every stored curve (``curves.distances(exact=True)``), and its bound coordinates against
-    ``curves.lower_bounds``."""
+    to every stored curve (``curves.distances(exact=True)``); its bound lies between
+    ``curves.lower_bounds`` and the exact squared distance for every curve."""
     from scipy.spatial import cKDTree
 
     from mechhw.design import atlas as A
@@ -236,9 +236,11 @@ def test_kd_tree_nearest_equals_the_brute_force_top_k():
         x = c[rng.integers(len(c))] * 1.3 + rng.normal(0, 0.4, (96, 2))
         q = cv.describe(x, x.mean(0))
         phi = A.bound_coords(q, W)[0]
-        np.testing.assert_allclose(((A.bound_coords(d, W) - phi) ** 2).sum(1), cv.lower_bounds(q, d, W),
-                                   rtol=1e-9, atol=1e-12)
         idx, dist = A.nearest(q, d, W, k=5, index=tree)
         full = cv.distances(q, d, W, exact=True)
+        # the tree's coordinates bound the distance from below, tighter than curves.lower_bounds
+        lb = ((A.bound_coords(d, W) - phi) ** 2).sum(1)
+        assert np.all(lb <= full**2 * (1 + 1e-9) + 1e-12)
+        assert np.all(lb >= cv.lower_bounds(q, d, W) - 1e-12)
         np.testing.assert_allclose(dist, np.sort(full)[:5], rtol=1e-9)
         np.testing.assert_array_equal(np.sort(idx), np.sort(np.argsort(full)[:5]))

@@ -239,6 +239,31 @@ def test_the_first_failing_phase_of_every_member():
     assert [f.phase for f in res.failures[::2]] == [t[want[0]], t[want[2]]]
 
 
+@pytest.mark.parametrize("forward", [True, False], ids=["a-from-b", "b-from-a"])
+def test_gear_phases_in_the_compiled_loop(forward):
+    """The crank of a four-bar turned through a gear pair written either way round: crank =
+    0.6 - 2 gear. The plan takes it from the driven gear in the loop, in closed form."""
+    from mechhw.design.assembly import Fixed, Phase
+
+    asm = fourbar()
+    del asm.connections[0]  # the crank's ground pin becomes a shaft
+    asm.connections.append(Fixed("crank", free_phase=True))
+    asm.components.append(Component("gear", {"O": [0.0, -30.0, 0.0]}))
+    asm.connections.append(Fixed("gear", free_phase=True))
+    asm.connections[3].component = "gear"  # the driver
+    asm.connections.append(Phase("crank", "gear", ratio=-2.0, offset=0.6) if forward
+                           else Phase("gear", "crank", ratio=-0.5, offset=0.3))
+    m = compile_assembly(asm)
+    plan = build_plan(m)
+    assert plan.complete and plan.drivers_only
+    t = np.arange(72) / 72
+    res = solve(m, t)
+    crank = 0.6 - 2 * (2 * np.pi * t)
+    np.testing.assert_allclose(res.states[0, :, 1, 5], crank, rtol=0, atol=1e-12)
+    want, _ = fourbar_closed_form(12.0, 35.0, 30.0, 40.0, 10.0, 15.0, 1.0, crank)
+    np.testing.assert_allclose(res.markers[0, :, 0, :2], want, rtol=0, atol=1e-9)
+
+
 def _write_reference(out: str) -> None:
     """Write the reference of ``test_numbers_are_those_before_the_overhead_work`` to ``out``."""
     arrays = {}
