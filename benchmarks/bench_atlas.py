@@ -58,14 +58,14 @@ class Deadline:
         return time.perf_counter() - self.t0 > self.seconds
 
 
-def saturation(budget: float):
+def saturation(budget: float, types=None, radii=(D.DEFAULT_RADIUS, D.DEFAULT_RADIUS / 2)):
     from mechhw.jobs import atlas
 
     rows = []
     with atlas.cluster_client(workers=2) as client:
-        for radius in (D.DEFAULT_RADIUS, D.DEFAULT_RADIUS / 2):
+        for radius in radii:
             t0 = time.perf_counter()
-            db = atlas.build_atlas(max_per_type=None, radius=radius, client=client, cancel=Deadline(budget))
+            db = atlas.build_atlas(types, max_per_type=None, radius=radius, client=client, cancel=Deadline(budget))
             wall = time.perf_counter() - t0
             for t, s in db.stats.items():
                 sel = db.select([t])
@@ -158,12 +158,15 @@ def main():
     ap.add_argument("--budget", type=float, default=20.0, help="s per type and radius for saturation")
     ap.add_argument("--sizes", default="24000,240000,1000000")
     ap.add_argument("--saturation", action="store_true", help="only the saturation section (its own heading)")
+    ap.add_argument("--types", nargs="+", help="saturation: these types only (default the 8 database types)")
+    ap.add_argument("--radii", default=f"{D.DEFAULT_RADIUS:g},{D.DEFAULT_RADIUS / 2:g}", help="saturation radii")
     args = ap.parse_args()
     t_start = time.perf_counter()
     w = default_metric().weights
     if args.saturation:
-        sat = saturation(args.budget)
-        lines = [SAT_HEADING, "", f"`python benchmarks/bench_atlas.py --saturation --budget {args.budget:g}` on "
+        sat = saturation(args.budget, args.types, [float(r) for r in args.radii.split(",")])
+        heading = SAT_HEADING + (f": {', '.join(args.types)}, {args.budget:g} s per type" if args.types else "")
+        lines = [heading, "", f"`python benchmarks/bench_atlas.py {' '.join(sys.argv[1:])}` on "
                  f"{machine()}; total {time.perf_counter() - t_start:.0f} s.", "",
                  f"Stopping rule: {8 * D.BATCH} probes in a row without a new curve (saturated), or "
                   f"{args.budget:g} s per type (budget). Memory: the stored arrays of the type (parameters, "
@@ -174,7 +177,7 @@ def main():
             lines.append(f"| {r:g} | {t} | {n} | {pr} | {'' if inf is None else inf} | {'' if rej is None else rej} | "
                          f"{s:.1f} | {'yes' if sat_ else 'no (budget)'} | {'' if nb is None else f'{nb / 2**20:.1f} MiB'} |")
         text = "\n".join(lines) + "\n"
-        write_section(SAT_HEADING, text)
+        write_section(heading, text)
         print(text)
         return
     lines = [HEADING, "", f"`python benchmarks/bench_atlas.py --sizes {args.sizes}` on {machine()}.", ""]

@@ -213,9 +213,7 @@ def _add_drive(sub) -> None:
 
 
 def _run_drive(args) -> int:
-    from mechhw.files.atomic import write_bytes
-    from mechhw.jobs.drive import drive
-    from mechhw.render.drive import run_plot
+    from mechhw.jobs.drive import drive, write_plot
 
     kind = args.schedule or "constant"
     if args.cycles <= 0:
@@ -223,7 +221,7 @@ def _run_drive(args) -> int:
     res = drive(args.design, args.device, rpm=args.rpm, kind=kind, cycles=args.cycles, log=args.log,
                 profile=args.profile, cal=args.cal)
     if args.plot:
-        write_bytes(args.plot, run_plot(res))
+        write_plot(res, args.plot)
     print(res.summary())
     return 0
 
@@ -241,39 +239,10 @@ def _add_bench(sub) -> None:
 
 
 def _run_bench(args) -> int:
-    from mechhw.jobs.bench import bench, fastest_reliable
-    from mechhw.progress import bar
+    from mechhw.jobs.bench import bench_command
 
-    from mechhw.files.device import load_device_config
-    from mechhw.jobs.calib import apply_calibration, load_calibration
-
-    rpms = _speeds(args.rpm)
-    cfg = load_device_config(args.device)
-    if args.cal:  # bad input is reported before anything starts (no progress bar, nothing written)
-        apply_calibration(cfg, load_calibration(args.cal))
-    try:
-        with bar(len(rpms), "bench") as b:
-            speeds = bench(args.design, cfg, rpms, args.cycles, args.out, cal=args.cal,
-                           threshold_Nm=args.threshold, progress=lambda k, what: b.update(1, what))
-    finally:
-        import os
-
-        if os.path.exists(os.path.join(args.out, "report.md")):
-            print(f"report: {args.out}/report.md")
-    for s in speeds:
-        f = s.figures
-        line = f"{s.rpm:g} rpm: {f['samples']} samples"
-        if "correlation" in f:
-            line += (f", correlation {f['correlation']:.3f}, largest deviation {f['max_dev_Nm']:.4f} N m at "
-                     f"{f['max_dev_phase_deg']:.0f} deg")
-            for bd in f["bindings"]:
-                line += f"; BINDING at {bd['phase_deg']:.0f} deg (+{bd['excess_Nm']:.3f} N m)"
-        if "index_ok" in f:
-            line += ", index ok" if f["index_ok"] else ", STEPS MISSED (not on the index)"
-        print(line)
-    if speeds and speeds[0].figures.get("index_ok") is not None:
-        print(f"fastest reliable speed: {fastest_reliable(speeds)} rpm")
-    return 0
+    return bench_command(args.design, args.device, _speeds(args.rpm), args.cycles, args.out, cal=args.cal,
+                         threshold_Nm=args.threshold)
 
 
 # ----- calib --------------------------------------------------------------------------------
@@ -300,16 +269,9 @@ def _speeds(text: str) -> list[float]:
 
 
 def _run_calib(args) -> int:
-    from mechhw.jobs.calib import calibrate, summary
-    from mechhw.progress import bar
+    from mechhw.jobs.calib import calib_command
 
-    rpms = _speeds(args.rpm)
-    with bar(2 * len(rpms), "calib") as b:
-        cal = calibrate(args.device, args.design, args.out, rpms, zero_here=args.zero_here,
-                        progress=lambda k, what: b.update(1, what))
-    print(summary(cal))
-    print(f"wrote {args.out}")
-    return 0
+    return calib_command(args.device, args.design, args.out, _speeds(args.rpm), zero_here=args.zero_here)
 
 
 # ----- export -------------------------------------------------------------------------------

@@ -28,7 +28,7 @@ from mechhw.files.atomic import write_all
 from mechhw.files.calibration import load_calibration
 from mechhw.files.device import load_device_config
 
-__all__ = ["BenchSpeed", "CSV_COLUMNS", "bench", "fastest_reliable", "write_report"]
+__all__ = ["BenchSpeed", "CSV_COLUMNS", "bench", "bench_command", "fastest_reliable", "write_report"]
 
 CRUISE_SKIP_S = 0.25  # s after the start ramp (and before the stop ramp) left out: the speed loop settles
 CSV_COLUMNS = ("rpm", "cycle", "phase", "torque_meas_Nm", "torque_pred_Nm", "velocity_rps", "current_A",
@@ -122,16 +122,39 @@ def _figures(s: BenchSpeed, limits, threshold) -> dict:
                  phase_max_deg=float(np.max(np.abs(err))))
         if np.isfinite(s.torque_meas[m]).sum() >= 10:
             a = agreement(s.phase[m], s.torque_meas[m], s.torque_pred[m], threshold, cycle=s.cycle[m])
+            flips = _load_reversals(s.phase[m], s.torque_pred[m], float(np.sign(np.mean(s.velocity_rps[m]))))
             f.update(correlation=a.correlation, rms_Nm=a.rms_Nm, offset_Nm=a.offset_Nm, max_dev_Nm=a.max_dev_Nm,
                      max_dev_phase_deg=a.max_dev_phase * 360.0, binding_threshold_Nm=a.threshold_Nm,
                      bindings=[{"phase_deg": b.phase * 360.0, "width_deg": b.width * 360.0,
-                                "excess_Nm": b.excess_Nm, "peak_Nm": b.peak_Nm} for b in a.bindings])
+                                "excess_Nm": b.excess_Nm, "peak_Nm": b.peak_Nm,
+                                "after_load_reversal": _after(b, flips)} for b in a.bindings])
             if limits is not None:
                 mm, frac = torque_margin(s.torque_meas[m], s.velocity_rps[m], limits.stall_torque_Nm, limits.no_load_rps)
                 f.update(margin_Nm=mm, margin_fraction=frac)
     if s.error:
         f["stopped"] = s.error
     return f
+
+
+REVERSAL_WINDOW = 40.0 / 360.0  # rev of crank travel after the load changes sign
+
+
+def _load_reversals(phase, pred, direction: float) -> np.ndarray:
+    """Crank phases (k,) rev where the predicted torque (n,) changes sign, over one turn."""
+    from mechhw.calib.analysis import binned
+
+    c, p = binned(phase, pred)
+    ok = np.isfinite(p)
+    c, p = c[ok], p[ok]
+    flip = np.flatnonzero(np.sign(p) != np.sign(np.roll(p, 1 if direction >= 0 else -1)))
+    return c[flip]
+
+
+def _after(b, flips) -> bool:
+    """True when a binding window starts within REVERSAL_WINDOW after a load reversal: the crank
+    crossing a backlash gap there shows up the same way (see docs/bench.md)."""
+    start = b.phase - b.width / 2
+    return bool(any(((start - f) % 1.0) <= REVERSAL_WINDOW or ((f - start) % 1.0) <= 1.0 / 72 for f in flips))
 
 
 def bench(design, device, rpms=(5.0, 10.0, 20.0, 40.0), cycles: float = 2.0, out=None, cal=None,
@@ -230,7 +253,8 @@ def write_report(out: Path, cfg: DeviceConfig, design, cal, speeds: list[BenchSp
         def g(key, fmt):
             return format(f[key], fmt) if key in f else "-"
 
-        bind = "; ".join(f"{b['phase_deg']:.0f} deg (+{b['excess_Nm']:.3f} N m over {b['width_deg']:.0f} deg)"
+        bind = "; ".join(f"{b['phase_deg']:.0f} deg (+{b['excess_Nm']:.3f} N m over {b['width_deg']:.0f} deg"
+                         + (", just after a load reversal" if b["after_load_reversal"] else "") + ")"
                          for b in f.get("bindings", [])) or ("none" if "bindings" in f else "-")
         spd = format(f["speed_meas_rps"] * 60.0, ".2f") if "speed_meas_rps" in f else "-"
         dev = f"{g('max_dev_Nm', '.4f')} at {g('max_dev_phase_deg', '.0f')}"
@@ -269,3 +293,40 @@ def write_report(out: Path, cfg: DeviceConfig, design, cal, speeds: list[BenchSp
     files[out / "report.md"] = ("\n".join(md) + "\n").encode()
     out.mkdir(parents=True, exist_ok=True)
     return write_all(files)
+
+
+def bench_command(design, device, rpms, cycles: float, out, cal=None, threshold_Nm=None, say=print) -> int:
+    """`mechhw bench`: inputs checked first (nothing starts on bad input), a progress bar per
+    speed on stderr, one line per speed and the report path on stdout."""
+    from mechhw.jobs.calib import apply_calibration
+    from mechhw.progress import bar
+
+    cfg = device if isinstance(device, DeviceConfig) else load_device_config(device)
+    if cal is not None:
+        apply_calibration(cfg, load_calibration(cal))
+    for r in rpms:
+        if not 0 < r <= cfg.max_rpm:
+            raise InputError("--rpm", "", f"{r:g} rpm is outside 0 < rpm <= the device's max_rpm {cfg.max_rpm:g}")
+    try:
+        with bar(len(rpms), "bench") as b:
+            speeds = bench(design, cfg, rpms, cycles, out, cal=cal, threshold_Nm=threshold_Nm,
+                           progress=lambda k, what: b.update(1, what))
+    finally:
+        if out is not None and (Path(out) / "report.md").exists():
+            say(f"report: {Path(out) / 'report.md'}")
+    for s in speeds:
+        f = s.figures
+        line = f"{s.rpm:g} rpm: {f['samples']} samples"
+        if "correlation" in f:
+            line += (f", correlation {f['correlation']:.3f}, largest deviation {f['max_dev_Nm']:.4f} N m at "
+                     f"{f['max_dev_phase_deg']:.0f} deg")
+            for bd in f["bindings"]:
+                line += f"; BINDING at {bd['phase_deg']:.0f} deg (+{bd['excess_Nm']:.3f} N m)"
+                if bd["after_load_reversal"]:
+                    line += " just after a load reversal"
+        if "index_ok" in f:
+            line += ", index ok" if f["index_ok"] else ", STEPS MISSED (not on the index)"
+        say(line)
+    if cfg.kind == "stepper":
+        say(f"fastest reliable speed: {fastest_reliable(speeds)} rpm")
+    return 0

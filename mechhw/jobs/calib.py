@@ -21,7 +21,7 @@ from mechhw.files.device import load_device_config, options_for
 
 TWO_PI = 2.0 * np.pi
 
-__all__ = ["apply_calibration", "calibrate", "check_identity", "config_identity", "device_identity", "load_calibration",
+__all__ = ["apply_calibration", "calib_command", "calibrate", "check_identity", "config_identity", "device_identity", "load_calibration",
            "motor_friction"]
 
 
@@ -186,3 +186,17 @@ def summary(cal: Calibration) -> str:
             f"backlash {cal.backlash_deg:.3f} deg, Kt {cal.torque_constant_Nm_per_A:.4f} N m/A, "
             f"coulomb {cal.coulomb_friction_Nm:.4f} N m, viscous {cal.viscous_friction_Nm_s:.5f} N m s/rad "
             f"({cal.device_model} fw {cal.firmware_version} {cal.device_id})")
+
+
+def calib_command(device, design, out, rpms, zero_here: bool = False, say=print) -> int:
+    """`mechhw calib`: a progress bar of the runs on stderr, the figures on stdout."""
+    from mechhw.progress import bar
+
+    cfg = device if isinstance(device, DeviceConfig) else load_device_config(device)
+    if cfg.kind == "dynamixel" and design is None and not zero_here:
+        raise InputError("--design", "", "a servo is calibrated against a design's known load: give --design")
+    with bar(2 * len(rpms), "calib") as b:
+        cal = calibrate(cfg, design, out, rpms, zero_here=zero_here, progress=lambda k, what: b.update(1, what))
+    say(summary(cal))
+    say(f"wrote {out}")
+    return 0

@@ -36,7 +36,7 @@ from mechhw.files.profile import load_profile  # the phase-profile CSV reader (a
 TWO_PI = 2.0 * np.pi
 
 __all__ = ["DriveResult", "design_load", "drive", "load_profile", "motor_limits", "move_profile", "open_device",
-           "plan", "sim_load"]
+           "plan", "sim_load", "write_plot"]
 
 
 @dataclasses.dataclass
@@ -254,3 +254,11 @@ def drive(design, device, rpm: float | None = None, kind: str = "constant", cycl
 
         pred = pred + motor_friction(cfg, cal, vel)
     return DriveResult(cfg.name, schedule, t, cmd, meas, vel, tq, pred, log)
+
+
+def write_plot(res: DriveResult, path) -> None:
+    """The run's picture (``render.drive.run_plot``) written atomically to ``path`` (PNG)."""
+    from mechhw.files.atomic import write_bytes
+    from mechhw.render.drive import run_plot
+
+    write_bytes(path, run_plot(res))

@@ -36,6 +36,7 @@ class RetryingPacketHandler:
 
     def __init__(self):
         self._ph = sdk.PacketHandler(2.0)
+        self.once = self._ph  # no retry: for a call whose expected result is a timeout
 
     def __getattr__(self, name):
         fn = getattr(self._ph, name)
@@ -113,7 +114,7 @@ def test_ping_returns_model_number(bus):
     srv, port, ph = bus
     assert ph.ping(port, 1) == (1020, OK, 0)
     assert ph.ping(port, 2)[:2] == (1020, OK)
-    assert ph.ping(port, 3)[1] == sdk.COMM_RX_TIMEOUT
+    assert ph.once.ping(port, 3)[1] == sdk.COMM_RX_TIMEOUT
 
 
 def test_xl430_model_number():
@@ -277,7 +278,7 @@ def test_status_return_level_zero_answers_ping_only(bus):
     srv, port, ph = bus
     assert ph.write1ByteTxOnly(port, 1, 68, 0) == OK
     time.sleep(0.005)
-    assert ph.read1ByteTxRx(port, 1, 68)[1] == sdk.COMM_RX_TIMEOUT
+    assert ph.once.read1ByteTxRx(port, 1, 68)[1] == sdk.COMM_RX_TIMEOUT
     assert ph.ping(port, 1)[1] == OK
 
 

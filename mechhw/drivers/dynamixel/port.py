@@ -74,18 +74,20 @@ def make_port_handler(sdk, name: str, baud: int, latency_s: float, margin_s: flo
             if data:
                 return data
             rest = (self.packet_timeout - self.getTimeSinceStart()) / 1000.0
-            if rest > 0:
-                due_in = getattr(self.ser, "due_in", None)
-                if due_in is not None:  # a direct link: the next byte's due time is known
-                    wait = due_in()
-                    clock.sleep(rest if wait is None else min(rest, wait))
+            due_in = getattr(self.ser, "due_in", None)
+            if due_in is not None:  # a direct link: the next byte's due time is known
+                # nothing due: wait just past the deadline (the SDK's timeout test is strict)
+                past = max(rest, 0.0) + 1e-6
+                wait = due_in()
+                clock.sleep(past if wait is None else min(past, wait))
+                data = self.ser.read(length)
+            elif rest > 0:
+                try:
+                    fd = self.ser.fileno()
+                except Exception:  # loop:// and other handlers without a descriptor
+                    time.sleep(min(rest, 0.0005))
                 else:
-                    try:
-                        fd = self.ser.fileno()
-                    except Exception:  # loop:// and other handlers without a descriptor
-                        time.sleep(min(rest, 0.0005))
-                    else:
-                        select.select([fd], [], [], min(rest, 0.005))
+                    select.select([fd], [], [], min(rest, 0.005))
                 data = self.ser.read(length)
             return data
 

@@ -86,7 +86,6 @@ class StepperSim:
                             index_width=index_width, crank_start=crank_start, speed=speed)
         self.pull_out = (float(pull_out_Nm), float(no_load_rpm))
         self.load = load
-        self._load_file = None
         self._elf = elf
         self._stderr = stderr
         self._proc: subprocess.Popen | None = None
@@ -103,14 +102,9 @@ class StepperSim:
                 "--index-width", repr(float(o["index_width"])),
                 "--crank-start", repr(float(o["crank_start"])), "--speed", repr(float(o["speed"]))]
         if self.pull_out[0] > 0 and self.load is not None:
-            import tempfile
-
             tq, c2 = self.load
-            fd, self._load_file = tempfile.mkstemp(prefix="mechhw-stepper-load-", suffix=".txt")
-            with os.fdopen(fd, "w") as f:
-                f.writelines(f"{a:.9g} {b:.9g}\n" for a, b in zip(tq, c2))
-            args += ["--pull-out", repr(self.pull_out[0]), "--no-load-rpm", repr(self.pull_out[1]),
-                     "--load", self._load_file]
+            table = ",".join(f"{a:.9g},{b:.9g}" for a, b in zip(tq, c2))
+            args += ["--pull-out", repr(self.pull_out[0]), "--no-load-rpm", repr(self.pull_out[1]), "--load", table]
         args.append(str(elf))
         err = self._stderr if self._stderr is not None else subprocess.DEVNULL
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err,
@@ -167,12 +161,6 @@ class StepperSim:
             self._proc.wait(timeout=5)
 
     def stop(self) -> None:
-        if self._load_file:
-            try:
-                os.unlink(self._load_file)
-            except OSError:
-                pass
-            self._load_file = None
         p = self._proc
         if p is None:
             return

@@ -10,7 +10,7 @@
  *   --speed X           simulated seconds per wall second; 0 = unthrottled (1.0)
  *   --pull-out T        motor pull-out torque at standstill, N m (0 = never misses steps)
  *   --no-load-rpm R     motor speed where the pull-out torque falls to zero (0 = flat)
- *   --load FILE         crank load: N lines "torque_Nm c2_Nms2" at crank phases k/N; the
+ *   --load T0,C0,T1,C1,...  crank load: torque_Nm and c2_Nms2 at crank phases k/N; the
  *                       torque at crank speed w (rad/s) is torque + c2 w^2 (N m at the crank)
  * A step whose load (at the motor, |load| / ratio) exceeds the pull-out torque at the
  * current step rate is missed: the motor's electrical position moves, the crank does not
@@ -144,16 +144,25 @@ static int step_missed(uint64_t interval)
     return fabs(tq) / ratio > avail;
 }
 
-static void read_load(const char *path)
+/* "t0,c0,t1,c1,...": torque and c2 at crank phases k/N */
+static void read_load(const char *text)
 {
-    FILE *f = fopen(path, "r");
-    if (!f) {
-        fprintf(stderr, "stepper_sim: cannot read load %s\n", path);
-        exit(2);
+    char *end;
+    const char *p = text;
+    while (load_n < 4096) {
+        double t = strtod(p, &end);
+        if (end == p || *end != ',')
+            break;
+        p = end + 1;
+        double c = strtod(p, &end);
+        if (end == p)
+            break;
+        load_tq[load_n] = t;
+        load_c2[load_n++] = c;
+        if (*end != ',')
+            break;
+        p = end + 1;
     }
-    while (load_n < 4096 && fscanf(f, "%lf %lf", &load_tq[load_n], &load_c2[load_n]) == 2)
-        load_n++;
-    fclose(f);
 }
 
 static void step_cb(struct avr_irq_t *irq, uint32_t value, void *param)
