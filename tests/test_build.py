@@ -1,5 +1,8 @@
 """Pieces of `mechhw build` against independent truth: kinematics kept by the shaft conversion,
-gear teeth that mesh with backlash (shapely distances), the exact check on closed-form overlaps."""
+gear teeth that mesh with backlash (shapely distances), the exact check on closed-form overlaps;
+and every bundled character (designed once per session, ``tests/bundled.py``) built into parts,
+checked from the written files alone: watertight STLs, one driver, placed parts pairwise
+disjoint (manifold3d boolean volume) at 8 of the 72 phases."""
 
 from __future__ import annotations
 

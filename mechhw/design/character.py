@@ -13,7 +13,9 @@ the attachment point by the dyad's closed-form inverse kinematics (branch of the
 which gives the curve the motion database is queried with (Fig. 5 right).
 
 :func:`design_curve` queries the database, keeps mechanisms whose gears lie in the gear box
-(position and size; default :func:`default_gearbox`), ranks them by fit plus compactness, fits
+(position and size; default :func:`default_gearbox`) and whose crank pins print
+(``design.printable``: bounds from the character's print profile, held through every fit),
+ranks them by fit plus compactness, fits
 the placed mechanism to the attachment curve, re-fits it with the marker on the character part,
 snaps its gears to integer teeth and re-fits; a timed curve is fitted untimed and keeps the phase
 at which each target point is passed (for ``drivetrain.timing_profile``). Lengths mm, rad, rev.

@@ -404,7 +404,12 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
 
     t = clock()
     clearance = max(0.5, 2 * prof.pin_clearance)  # mm between parts sharing a layer
-    col = layering.collision_sets(tr, outl, clearance=clearance, pin_radius=prof.head_radius, meshing=meshing)
+    # a slider's pin (point_on_line) crosses the layers between its carrier and its guide like a pin does
+    pins = [tuple(model.point_names[model.pin_a[k]].split(".", 1)) + tuple(model.point_names[model.pin_b[k]].split(".", 1))
+            for k in range(len(model.pin_a))]
+    pins += [(c.a.component, c.a.point, c.b.component, c.b.point) for c in asm.connections if isinstance(c, PointOnLine)]
+    col = layering.collision_sets(tr, outl, clearance=clearance, pin_radius=prof.head_radius, meshing=meshing,
+                                  pins=pins)
     swept = _swept(col, tr, outl, every=3)
     inst, node_of = layer_instance(col, swept, meshing, prof.bearing_radius + prof.head_margin)
     res_nodes = layering.solve(inst)

@@ -147,7 +147,6 @@ def _solved(model, phases):
     return res.markers, res.states[..., [0, 1, 5]]
 
 
-@pytest.mark.skipif(not REFERENCE.exists(), reason="tests/design/data/plan_reference.npz is missing")
 @pytest.mark.parametrize("name", list(_reference_cases()))
 def test_numbers_are_those_before_the_overhead_work(name):
     """Markers, positions and (unwrapped) phases to 1e-12 mm and rad of what ec14778 computed."""

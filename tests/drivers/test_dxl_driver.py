@@ -24,6 +24,7 @@ from mechhw.drivers.sim.motor import constant_load  # noqa: E402
 from mechhw.errors import DeviceError, DeviceFault, DeviceTimeout, InputError, PortLost  # noqa: E402
 from mechhw.files.device import config_from_dict, load_device_config  # noqa: E402
 from tests.fakes.dxl_proxy import DxlFaultProxy  # noqa: E402
+from tests.fakes.load import load_factor  # noqa: E402
 
 TOL_REV = 0.5 / 360.0
 ROOT = Path(__file__).resolve().parents[2]
@@ -75,7 +76,11 @@ def proxied():
     """Driver -> fault proxy -> simulator, so bytes can be dropped or the port pulled."""
     srv = start_sim("XM430-W350", ids=(1,))
     proxy = DxlFaultProxy(srv.port)
-    d = DynamixelDriver(sim_config(port=proxy.port))
+    # simulator and proxy are threads of this process, in real time: on a loaded machine
+    # they answer later, so the reply timeout's margin (3 ms idle) scales with the load;
+    # every injected fault below is still far beyond it
+    margin_ms = 3.0 * load_factor()
+    d = DynamixelDriver(sim_config(port=proxy.port, options={"timeout_margin_ms": margin_ms}))
     yield d, proxy, srv
     d.close()
     proxy.close()
@@ -342,7 +347,7 @@ def test_late_reply_past_timeout_is_retried(proxied):
     d, proxy, srv = proxied
     d.telemetry()  # any late reply of an earlier retry is in by now: the delay hits this read's
     d._call(d._clear_port)
-    proxy.delay_replies(0.15)  # far past the ~3 ms timeout at 1 Mbps (and its doublings)
+    proxy.delay_replies(0.15)  # far past the first timeout (3.3 ms at 1 Mbps, x the load, <= 27 ms)
     before = d.retry_count
     d.telemetry()
     assert d.retry_count >= before + 1
