@@ -82,10 +82,10 @@ def test_timed_constant_speed_run(drv, tmp_path):
     meas = np.array([float(r["phase_meas"]) for r in rows])
     cmd = np.array([float(r["phase_cmd"]) for r in rows])
     assert np.all(np.diff(meas) >= 0) and meas[-1] == pytest.approx(2.0)
+    cut = max(1, len(rows) // 16)  # the cruise: without start-up and stop (~5 rows at 50 Hz)
     # the firmware's position follows the command (lag within one telemetry period at 1 rev/s)
-    assert np.max(np.abs(meas[5:-5] - cmd[5:-5])) < 0.05
-    cut = len(rows) // 8  # the cruise: without the first and last eighth (start-up, stop)
-    vel = np.array([float(r["velocity_rps"]) for r in rows[cut:-cut]])
+    assert np.max(np.abs(meas[cut:-cut] - cmd[cut:-cut])) < 0.05
+    vel = np.array([float(r["velocity_rps"]) for r in rows[2 * cut:-2 * cut]])
     assert np.median(vel) == pytest.approx(1.0, rel=0.05)
     assert rows[-1]["missed"] == "0"
 
