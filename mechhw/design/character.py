@@ -326,7 +326,8 @@ def part_component(part: Part, extra: dict | None = None) -> Component:
     mass, com, izz = part.mass_properties()
     pts = {k: _lift(v) for k, v in part.points.items()}
     pts.update(extra or {})
-    return Component(part.name, points=pts, mass=mass, com=_lift(com), inertia=np.array([0.0, 0.0, izz]))
+    side = izz / 2 + mass * part.thickness ** 2 / 12  # in-plane axes: a plate's, split evenly (planar motion uses izz)
+    return Component(part.name, points=pts, mass=mass, com=_lift(com), inertia=np.array([side, side, izz]))
 
 
 def chain_builder(ch: Character, chain: Chain, act: Actuation, mbuild: Callable, z: float = 0.0) -> Callable:

@@ -102,7 +102,14 @@ def _disc(name, centre, radius, z, mass_scale=1.0) -> Component:
     m = float(mech.PLA_DENSITY * mech.GEAR_THICKNESS * math.pi * radius ** 2)
     return Component(name, points={"O": np.zeros(3), "pitch": np.array([radius, 0.0, 0.0])},
                      position=np.array([centre[0], centre[1], z], float), mass=m, com=np.zeros(3),
-                     inertia=m * radius ** 2 * np.array([0.25, 0.25, 0.5]))
+                     inertia=_cylinder_inertia(m, radius, mech.GEAR_THICKNESS))
+
+
+def _cylinder_inertia(mass: float, radius: float, thickness: float) -> np.ndarray:
+    """Principal moments (3,) kg mm^2 of a solid cylinder (mass kg, radius and thickness mm) about
+    its centre, axis along z; the thickness term keeps Ixx + Iyy > Izz strictly (MuJoCo checks it)."""
+    side = mass * (3.0 * radius ** 2 + thickness ** 2) / 12.0
+    return np.array([side, side, 0.5 * mass * radius ** 2])
 
 
 def _safe(name: str) -> str:

@@ -42,7 +42,7 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None, pro
             yield client
         return
     with distributed.LocalCluster(n_workers=int(workers or 1), threads_per_worker=1, processes=processes,
-                                  dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+                                  dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
             distributed.Client(cluster) as client:
         yield client
 
