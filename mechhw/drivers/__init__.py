@@ -34,7 +34,9 @@ def open_driver(config_or_path, **kw) -> CrankDriver:
 
     Keywords go to the driver: ``plant=`` (a simulated Dynamixel's crank: a
     ``sim.plant.CrankPlant`` or a ``load(phase_rev, speed_rps)`` callable),
-    ``move_profile=`` (the stepper's rest-to-rest move, see ``stepper.MoveProfile``).
+    ``move_profile=`` (the stepper's rest-to-rest move, see ``stepper.MoveProfile``),
+    ``clock=`` (the Dynamixel's clock: ``base.WallClock`` by default, ``base.VirtualClock``
+    to run a simulated one in simulated time).
     """
     if isinstance(config_or_path, DeviceConfig):
         cfg = config_or_path

@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import abc
 import concurrent.futures
-import csv
 import dataclasses
 import queue
 import threading
 import time
-from typing import Any, Callable, Iterable
+from typing import Callable
 
 from mechhw.errors import DeviceError
 
@@ -74,7 +73,6 @@ class Telemetry:
     extra: dict = dataclasses.field(default_factory=dict)  # device-specific columns
 
 
-LOG_COLUMNS = ("time_s", "phase_cmd", "phase_meas", "velocity_rps", "torque_Nm")
 
 
 class WallClock:
@@ -115,41 +113,6 @@ class VirtualClock:
 
     def listen(self, fn: Callable[[float], None]) -> None:
         self._listeners.append(fn)
-
-
-class RunLog:
-    """CSV run log, flushed row by row so a fault leaves everything up to it on disk.
-
-    Columns: ``time_s,phase_cmd,phase_meas,velocity_rps,torque_Nm`` then the
-    device-specific ``extra`` names given at construction.
-    """
-
-    def __init__(self, path, extra: Iterable[str] = ()):
-        self.path = path
-        self.extra = tuple(extra)
-        self._f = open(path, "w", newline="")
-        self._w = csv.writer(self._f)
-        self._w.writerow(LOG_COLUMNS + self.extra)
-        self._f.flush()
-
-    def write(self, t: float, phase_cmd: float, sample: Telemetry) -> None:
-        tq = "" if sample.torque_Nm is None else f"{sample.torque_Nm:.6g}"
-        row = [f"{t:.6f}", f"{phase_cmd:.6f}", f"{sample.phase:.6f}", f"{sample.velocity_rps:.6g}", tq]
-        row += [_fmt(sample.extra.get(k)) for k in self.extra]
-        self._w.writerow(row)
-        self._f.flush()
-
-    def close(self) -> None:
-        if not self._f.closed:
-            self._f.close()
-
-
-def _fmt(v: Any) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return str(v)
 
 
 class CrankDriver(abc.ABC):
@@ -288,6 +251,8 @@ class CrankDriver(abc.ABC):
         a DeviceError naming the device is raised.
         """
         self._clear_stop()
+        from mechhw.files.runlog import RunLog  # the run log is a user file: written in files/
+
         log = RunLog(log_path, self.extra_columns) if log_path else None
         samples: list = []
 

@@ -186,15 +186,16 @@ def move_profile(distance_rev: float, v_max_rps: float, accel_rps2: float, dt: f
     return s.time_s, np.sign(distance_rev) * s.phase
 
 
-def open_device(cfg: DeviceConfig, traj: Trajectory | None = None, design=None) -> CrankDriver:
+def open_device(cfg: DeviceConfig, traj: Trajectory | None = None, design=None, clock=None) -> CrankDriver:
     """Open the driver of ``cfg`` with what the design gives it.
 
     A simulated Dynamixel turns ``options.load`` if the device file names one, else the
     design file ``design`` exported to MuJoCo (``export.world_for_design``: an independent
     physics world) when mujoco is installed, else the design's own load (``traj``); a
-    stepper gets the design's rest-to-rest move.
+    stepper gets the design's rest-to-rest move. ``clock`` (a Dynamixel only): the
+    driver's clock, e.g. ``drivers.base.VirtualClock`` to run a simulated one in simulated time.
     """
-    kw: dict = {}
+    kw: dict = {} if clock is None else {"clock": clock}
     if cfg.kind == "stepper":
         kw["move_profile"] = move_profile
         if transport.is_sim(cfg.port) and traj is not None and cfg.sim.get("pull_out_torque_Nm"):

@@ -12,6 +12,7 @@ import pytest
 
 from mechhw.design import schedule as sc
 from mechhw.design.solver import simulate
+from mechhw.drivers.base import VirtualClock
 from mechhw.errors import DeviceError
 from mechhw.files.assembly import load_assembly
 from mechhw.files.device import load_device_config, options_for
@@ -57,7 +58,8 @@ def test_driver_contract(path):
     _requirements(cfg.kind)
     assert (cfg.ratio, cfg.direction, cfg.zero_offset) == (1.0, 1, 0.0)  # _position_rev assumes these
     traj = simulate(load_assembly(CRANK), steps=360)
-    drv = open_device(cfg, traj)
+    # the servo and its driver run in simulated time (the stepper's firmware runs in simavr, in real time)
+    drv = open_device(cfg, traj, clock=VirtualClock() if cfg.kind == "dynamixel" else None)
     try:
         drv.enable()
         drv.home()
@@ -75,7 +77,7 @@ def test_driver_contract(path):
         tel = drv.telemetry()
         assert np.isfinite([tel.phase, tel.velocity_rps, tel.time_s]).all()
         # a stepper ends on the planned microstep; a servo in velocity mode where its phase
-        # loop brought it (host stalls on a loaded machine cost it a few degrees)
+        # loop brought it
         assert abs(tel.phase - 0.5) <= (0 if cfg.kind == "stepper" else 0.02)
         # the servo may still settle by an encoder tick after the stop
         assert tel.phase == pytest.approx(_position_rev(drv), abs=0 if cfg.kind == "stepper" else 2 / 4096)
