@@ -91,3 +91,21 @@ def test_design_load_is_the_constant_speed_torque_at_any_speed():
         got = np.array([load(p, rpm / 60.0) for p in traj.phases])
         assert np.abs(got - want).max() <= 1e-3 * np.abs(want).max()
     assert load(traj.phases[7] + 3.0, -20.0 / 60.0) == pytest.approx(load(traj.phases[7], 20.0 / 60.0))
+
+
+def test_phase_averaged_residual_removes_zero_mean_ripple_and_keeps_a_repeating_error():
+    from mechhw.design import schedule as sc
+    from mechhw.jobs.drive import DriveResult
+
+    n, cycles = 3600, 3
+    t = np.linspace(0.0, 6.0, n, endpoint=False)
+    phase = cycles * t / t[-1]
+    pred = 0.3 * np.cos(2 * np.pi * phase)
+    # ripple at 7 1/3 periods per crank turn: in each phase bin the 3 turns see it shifted by
+    # a third of its period, and three sines 120 degrees apart sum to exactly zero
+    ripple = 0.05 * np.sin(2 * np.pi * (7 + 1 / 3) * phase)
+    sched = sc.Schedule("constant", t, phase, np.gradient(phase, t), np.zeros(n))
+    res = DriveResult("test", sched, t, phase, phase, np.gradient(phase, t), pred + ripple, pred, None)
+    assert res.phase_averaged_residual() < 2e-3
+    res_off = DriveResult("test", sched, t, phase, phase, np.gradient(phase, t), pred + ripple + 0.1, pred, None)
+    assert abs(res_off.phase_averaged_residual() - 0.1) < 2e-3

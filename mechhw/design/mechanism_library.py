@@ -126,8 +126,7 @@ def _gear(name: str, centre, radius: float, pin_name: str, pin) -> Component:
     c = np.array([centre[0], centre[1], 0.0])
     pts = {"O": np.zeros(3), pin_name: np.array([pin[0], pin[1], 0.0]) - c, "pitch": np.array([radius, 0.0, 0.0])}
     mass = float(PLA_DENSITY * GEAR_THICKNESS * np.pi * radius**2)
-    # solid cylinder, principal along local axes; the thickness term keeps Ixx + Iyy > Izz (MuJoCo checks it)
-    inertia = mass * np.array([(3 * radius**2 + GEAR_THICKNESS**2) / 12] * 2 + [radius**2 / 2])
+    inertia = mass * radius**2 * np.array([0.25, 0.25, 0.5])  # thin disc, principal along local axes
     return Component(name, points=pts, position=c, mass=mass, com=np.zeros(3), inertia=inertia)
 
 

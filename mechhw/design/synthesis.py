@@ -61,7 +61,7 @@ from mechhw.design.model import compile_assembly
 from mechhw.design.placement import Similarity, place_assembly, rotation_derivatives
 from mechhw.design.sensitivity import sensitivities, type_sensitivities
 from mechhw.design.solver import solve
-from mechhw.errors import AssemblyError, MechhwError
+from mechhw.errors import AssemblyError
 
 __all__ = [
     "OptimizeResult",

@@ -19,6 +19,11 @@ BUILD = Path(__file__).resolve().parents[2] / "configs" / "characters" / "froggy
 BUILD_RPM = 10.0  # the built character on the simulated servo: one cycle at this speed
 
 
+_SERVO = {"format": 1, "name": "demo-sim-xm430", "kind": "dynamixel", "port": "sim", "baud": 1_000_000,
+          "max_rpm": 40.0, "max_accel": 2.0, "telemetry_hz": 100.0,
+          "options": {"id": 1, "model": "XM430-W350", "watchdog_ms": 600}}
+
+
 def example(name: str) -> Path:
     """Path of a bundled example file (``mechhw/examples/<name>``)."""
     return Path(str(resources.files("mechhw") / "examples" / name))
@@ -46,9 +51,7 @@ def run(out, clock=time.perf_counter) -> int:
         from mechhw.render.drive import run_plot
         from mechhw.files.atomic import write_bytes
 
-        servo = config_from_dict({"format": 1, "name": "demo-sim-xm430", "kind": "dynamixel", "port": "sim",
-                                  "baud": 1_000_000, "max_rpm": 40.0, "max_accel": 2.0, "telemetry_hz": 100.0,
-                                  "options": {"id": 1, "model": "XM430-W350", "watchdog_ms": 600}}, "<demo>")
+        servo = config_from_dict(_SERVO, "<demo>")
         d = out / "drive"
         res = drive(example("fourbar.toml"), servo, rpm=30.0, cycles=3, log=d / "run.csv")
         write_bytes(d / "run.png", run_plot(res))
@@ -62,7 +65,10 @@ def run(out, clock=time.perf_counter) -> int:
         print("  " + res.summary())
         print(f"  report {b / 'report.md'}, parts in {b / 'parts'}/, motion {b / 'motion.csv'}, "
               f"animation {b / 'animation.gif'}")
-        run = drive(b / "design.toml", servo, rpm=BUILD_RPM, cycles=1, log=b / "drive" / "run.csv")
+        # the servo simulator turns the built design's own simulated crank load (solver + virtual work)
+        loaded = config_from_dict({**_SERVO, "options": {**_SERVO["options"], "load": str((b / "design.toml").resolve())}},
+                                  "<demo>")
+        run = drive(b / "design.toml", loaded, rpm=BUILD_RPM, cycles=1, log=b / "drive" / "run.csv")
         write_bytes(b / "drive" / "run.png", run_plot(run))
         print("  " + run.summary() + f", plot {b / 'drive' / 'run.png'}")
     print(f"demo done in {clock() - t0:.1f} s: outputs in {out}/")

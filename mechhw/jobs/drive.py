@@ -57,6 +57,19 @@ class DriveResult:
     def phase_error_deg(self) -> np.ndarray:
         return (self.phase_meas - self.phase_cmd) * 360.0
 
+    def phase_averaged_residual(self, bins: int = 36) -> float:
+        """RMS (N m) of measured minus predicted torque, each averaged over the cycles in
+        ``bins`` crank-phase bins: the velocity loop's zero-mean ripple averages out, a
+        modelling error that repeats every cycle does not. NaN without torque samples."""
+        ok = np.isfinite(self.torque_meas)
+        if not ok.any():
+            return float("nan")
+        b = np.floor((self.phase_meas[ok] % 1.0) * bins).astype(int) % bins
+        n = np.bincount(b, None, bins)
+        d = np.bincount(b, self.torque_meas[ok] - self.torque_pred[ok], bins)
+        seen = n > 0
+        return float(np.sqrt(np.mean((d[seen] / n[seen]) ** 2)))
+
     def summary(self) -> str:
         err = self.phase_error_deg
         tq = np.isfinite(self.torque_meas)
@@ -65,7 +78,8 @@ class DriveResult:
                  f"phase error RMS {np.sqrt(np.mean(err**2)):.3f} deg, max {np.abs(err).max():.3f} deg"]
         if tq.any():
             d = self.torque_meas[tq] - self.torque_pred[tq]
-            parts.append(f"torque measured - predicted RMS {np.sqrt(np.mean(d**2)):.4f} N m "
+            parts.append(f"torque measured - predicted RMS {np.sqrt(np.mean(d**2)):.4f} N m, "
+                         f"{self.phase_averaged_residual():.4f} N m averaged over cycles by phase "
                          f"(predicted peak {np.abs(self.torque_pred).max():.4f} N m)")
         if self.log:
             parts.append(f"log {self.log}")
