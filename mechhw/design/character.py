@@ -388,7 +388,9 @@ class CurveDesign:
     fit_phases: np.ndarray | None = None  # (m,) mechanism phase of each target point (timed curves)
 
 
-def _feasible(type_name, box, module, full, profile=None):
+def _feasible(type_name, box, module, full, profile=None, keep_off=None):
+    """theta -> None or why not; ``keep_off`` (xy (2,), mm): gear 1's axis stays that far from xy
+    (the input's axis: two train gears between them would otherwise overlap)."""
     mt = mech.get(type_name)
 
     def check(theta):
@@ -400,6 +402,8 @@ def _feasible(type_name, box, module, full, profile=None):
         need = min_distance(type_name, module)
         if sim.scale * p[0] < need:
             return f"gear shafts {sim.scale * p[0]:.1f} mm apart, under the {need:.1f} mm that {MIN_TEETH}-tooth gears need"
+        if keep_off is not None and np.hypot(*(sim.apply(np.zeros(2)) - keep_off[0])) < keep_off[1]:
+            return f"gear 1's axis within {keep_off[1]:.1f} mm of the input's: no room for the train gears between"
         ex = box.excess(*gear_discs(type_name, p, sim, module))
         return f"a gear leaves the gear box by {ex:.1f} mm" if ex > 0 else None
 
@@ -442,6 +446,7 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     matches = database.query(db, Q, k=pool, anchor=box.center, types=types, per_type=max(4, pool // 8),
                              both_directions=not act.timed)
     ok, worst, small, prof = [], np.inf, 0, ch.print_profile
+    off = (np.asarray(ch.input, float), ch.module * (ch.input_teeth + 2) + 1.0)  # two input-size gears' tips + 1 mm
     for m in matches:  # cranks too short to print are lengthened; the fits recover the curve
         q = _printable_start(m.type, m.params, m.similarity.scale, ch.module, prof)
         if not np.array_equal(q, m.params):  # rank it by the curve it now traces
@@ -476,7 +481,7 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     for m in ok[:refine]:
         build = mechanism_builder(m.type, act.name)
         th0 = np.concatenate([m.params, m.similarity.to_vector()])
-        feas = _feasible(m.type, box, ch.module, build.full, prof)
+        feas = _feasible(m.type, box, ch.module, build.full, prof, off)
         if feas(th0):
             continue
         try:
@@ -495,7 +500,7 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
     type_name, th = best
     mbuild = mechanism_builder(type_name, act.name, z=layer * ch.face_width)
     cbuild = chain_builder(ch, chain, act, mbuild, z=layer * ch.face_width)
-    feas = _feasible(type_name, box, ch.module, mbuild.full, prof)
+    feas = _feasible(type_name, box, ch.module, mbuild.full, prof, off)
     left = max(0.5, budget - (clock() - t0))
     try:
         r2 = _opt(cbuild, th, act.curve, feas, act.name, 12, 0.5 * left, arc,
@@ -509,7 +514,7 @@ def design_curve(ch: Character, chain: Chain, act: Actuation, db, layer: int = 0
                                     sim.scale * mech.pitch_radii(mt.gear_ratio, p[0])[0], ch.module):
         fbuild = mechanism_builder(type_name, act.name, z=layer * ch.face_width, fixed={0: dist})
         th_f = np.concatenate([np.delete(p, 0), sim.to_vector()])
-        ffeas = _feasible(type_name, box, ch.module, fbuild.full, prof)
+        ffeas = _feasible(type_name, box, ch.module, fbuild.full, prof, off)
         why = ffeas(th_f)
         if not why:
             break
