@@ -45,15 +45,22 @@ def run(out, clock=time.perf_counter) -> int:
         b = info["best"]
         print(f"  best {b['type']}: rms {b['rms_mm']:.3g} mm, max {b['max_mm']:.3g} mm over a "
               f"{info['target']['span_mm']:.3g} mm curve; wrote " + ", ".join(str(f) for f in files))
-    with stage("drive the four-bar's crank on a simulated XM430 servo (3 cycles at 30 rpm)"):
+    with stage("calibrate the simulated XM430 servo against a known load (a 1 kg weighted crank)"):
         from mechhw.files.device import config_from_dict
+        from mechhw.jobs.calib import calibrate
+
+        servo = config_from_dict(_SERVO, "<demo>")
+        d = out / "drive"
+        cal = calibrate(servo, design=example("weighted_crank.toml"), out=d / "cal.toml")
+        print(f"  Kt {cal.torque_constant_Nm_per_A:.3f} N m/A, coulomb {cal.coulomb_friction_Nm:.4f} N m, "
+              f"viscous {cal.viscous_friction_Nm_s:.4f} N m s, zero {cal.zero_offset_deg:.2f} deg; wrote {d / 'cal.toml'}")
+    with stage("drive the four-bar's crank on the calibrated simulated servo (3 cycles at 30 rpm)"):
         from mechhw.jobs.drive import drive
         from mechhw.render.drive import run_plot
         from mechhw.files.atomic import write_bytes
 
-        servo = config_from_dict(_SERVO, "<demo>")
-        d = out / "drive"
-        res = drive(example("fourbar.toml"), servo, rpm=30.0, cycles=3, log=d / "run.csv")
+        # the prediction now includes the calibrated motor friction: both sides at the motor shaft
+        res = drive(example("fourbar.toml"), servo, rpm=30.0, cycles=3, log=d / "run.csv", cal=d / "cal.toml")
         write_bytes(d / "run.png", run_plot(res))
         print("  " + res.summary() + f", plot {d / 'run.png'}")
     with stage(f"design and build the character {BUILD.stem} into printable parts, then drive it on the "
@@ -68,7 +75,8 @@ def run(out, clock=time.perf_counter) -> int:
         # the servo simulator turns the built design's own simulated crank load (solver + virtual work)
         loaded = config_from_dict({**_SERVO, "options": {**_SERVO["options"], "load": str((b / "design.toml").resolve())}},
                                   "<demo>")
-        run = drive(b / "design.toml", loaded, rpm=BUILD_RPM, cycles=1, log=b / "drive" / "run.csv")
+        run = drive(b / "design.toml", loaded, rpm=BUILD_RPM, cycles=1, log=b / "drive" / "run.csv",
+                    cal=d / "cal.toml")
         write_bytes(b / "drive" / "run.png", run_plot(run))
         print("  " + run.summary() + f", plot {b / 'drive' / 'run.png'}")
     print(f"demo done in {clock() - t0:.1f} s: outputs in {out}/")
