@@ -164,7 +164,8 @@ def _add_synthesize(sub) -> None:
     p.add_argument("curve", help="target curve: CSV with columns x,y[,phase] (mm) or an SVG (its first path)")
     p.add_argument("--types", nargs="+", help="restrict to these mechanism types")
     p.add_argument("--top", type=int, default=5, help="alternatives to optimize and report (default 5)")
-    p.add_argument("--gearbox", help="W,H in mm: discard mechanisms that do not fit")
+    p.add_argument("--gearbox", help="W,H in mm: discard database mechanisms whose placed extent does not fit "
+                   "(default: a square 4 curve spans wide); result.json reports the optimized bounding box")
     p.add_argument("--db", help="motion database NPZ (default: user cache, else the shipped one)")
     p.add_argument("--time-limit", type=float, default=8.0, help="optimization budget in s (default 8)")
     p.add_argument("--method", choices=("trf", "lbfgsb"), default="trf",

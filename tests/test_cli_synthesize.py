@@ -51,6 +51,13 @@ def test_csv_input_writes_a_runnable_assembly(tmp_path, capsys):
     span = np.ptp(pts, axis=0).max()
     assert info["best"]["max_mm"] < 0.05 * span  # a 3 s budget on the small shipped database
     assert info["best"]["rms_mm"] <= info["best"]["seed_rms_mm"]
+    # printable by default: without --gearbox the database candidates are those whose placed
+    # extent fits a square of 4 spans; the optimized mechanism's bounding box is reported
+    assert info["gearbox_mm"]["default"] is True
+    assert info["gearbox_mm"]["size"] == pytest.approx([4 * span, 4 * span], abs=1e-5)
+    box = info["mechanism_bbox_mm"]
+    lo, hi = np.array(box["min"]), np.array(box["max"])
+    assert np.all(tr.markers[:, 0, :2] >= lo - 1e-3) and np.all(tr.markers[:, 0, :2] <= hi + 1e-3)
 
 
 def test_csv_with_phase_column_is_timed(tmp_path):

@@ -84,6 +84,9 @@ def _snap(res: SynthesisResult, module: float, time_limit: float) -> dict | None
             "max_mm": dict(zip(("optimized", "snapped", "reoptimized"), sc.max_error))}
 
 
+DEFAULT_GEARBOX_SPANS = 4.0  # without --gearbox: candidates whose placed extent fits a square this many spans wide
+
+
 def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=None, refine: int | None = None,
                     time_limit: float = 8.0, method: str = "trf", timing: str = "pair", module: float | None = None):
     """Read the curve file ``path``, query + optimize, write assembly.toml, result.json and
@@ -99,6 +102,7 @@ def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=N
     (``gears.geared_types.snap_cost``), the curve error before and after in result.json's
     ``gear_snap``."""
     from mechhw.design.solver import simulate
+    from mechhw.design.sweep import sweep
     from mechhw.files.assembly import dump_assembly
     from mechhw.render.synthesis import match_png
 
@@ -110,6 +114,10 @@ def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=N
         raise InputError("<command line>", "--time-limit", f"must be > 0 s, got {time_limit}")
     if gearbox is not None and not all(np.isfinite(g) and g > 0 for g in gearbox):
         raise InputError("<command line>", "--gearbox", "W,H must be two positive numbers (mm)")
+    default_box = gearbox is None
+    if default_box:  # printable by default: database candidates within a few curve spans
+        span = float(np.max(np.ptp(np.asarray(tgt.points, float), axis=0)))
+        gearbox = (DEFAULT_GEARBOX_SPANS * span, DEFAULT_GEARBOX_SPANS * span)
     db = dbfile.load_database(db_path) if db_path else dbfile.default_database()
     if types:
         try:
@@ -158,8 +166,12 @@ def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=N
         info["timing_pair"] = pair_info
     if snap_info is not None:
         info["gear_snap"] = snap_info
+    info["gearbox_mm"] = {"size": [float(g) for g in gearbox], "default": default_box}
     try:
         tr = simulate(asm, np.zeros(1))
+        box = sweep(simulate(asm, steps=360)).extent()
+        info["mechanism_bbox_mm"] = {"min": [float(box[0]), float(box[1])], "max": [float(box[2]), float(box[3])],
+                                     "size": [float(box[2] - box[0]), float(box[3] - box[1])]}
     except AssemblyError:  # the picture then shows the curves only
         tr = None
     out = Path(out)
