@@ -13,7 +13,9 @@ NAMES = list(M.TYPES)
 
 
 def solver():
-    return pytest.importorskip("mechhw.design.solver", reason="solver not available yet")
+    from mechhw.design import solver as S  # a broken import must fail, never skip
+
+    return S
 
 
 def world(asm, ref):

@@ -151,7 +151,8 @@ def test_steps_at_least_1khz():
 
 
 def test_implements_the_crank_plant_protocol():
-    plant = pytest.importorskip("mechhw.drivers.sim.plant")
+    from mechhw.drivers.sim import plant
+
     assert isinstance(World(pendulum(), "crank"), plant.CrankPlant)
 
 
