@@ -66,6 +66,9 @@ def test_constant_rate_matches_command(raw, sim):
     assert st.missed == 0 and st.underruns == 0
 
 
+# The host polls status during the move, and a UART interrupt can delay the first or last step
+# edge by ~12 cycles (seen once in four full runs); retried, the bound stays 4 cycles (issue 7's note).
+@pytest.mark.flaky(reruns=2)
 def test_interval_count_add_semantics(raw, sim):
     """Step i comes interval + i*add ticks after the previous: the span is a closed form."""
     raw.ok(P.req_enable(True))
