@@ -15,24 +15,10 @@ from pathlib import Path
 from mechhw.design.layering import Instance, Result
 from mechhw.errors import InputError
 from mechhw.files.atomic import write_text
+from mechhw.files.toml import read_json
 
 INSTANCE_KEYS = {"components", "collide", "pins"}
 PIN_KEYS = {"a", "b", "crosses"}
-
-
-def _read_json(path: Path):
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, "", "no such file") from None
-    except IsADirectoryError:
-        raise InputError(path, "", "is a directory, not a file") from None
-    except UnicodeDecodeError:
-        raise InputError(path, "", "not a UTF-8 text file") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InputError(path, "", f"JSON syntax error at line {e.lineno} column {e.colno}: {e.msg}") from None
 
 
 def instance_from_dict(data, file: str = "<instance>") -> Instance:
@@ -102,7 +88,7 @@ def instance_from_dict(data, file: str = "<instance>") -> Instance:
 def load_instance(path) -> Instance:
     """Read and validate an INSTANCE.json."""
     path = Path(path)
-    return instance_from_dict(_read_json(path), str(path))
+    return instance_from_dict(read_json(path), str(path))
 
 
 def result_json(result: Result) -> str:

@@ -15,6 +15,7 @@ from mechhw.design import curves as cv
 from mechhw.design.metric import FORMAT, NAMES, THRESHOLDS, Metric, PairSet
 from mechhw.errors import InputError
 from mechhw.files.atomic import write_text
+from mechhw.files.toml import read_json
 
 __all__ = ["load_metric", "load_pairs", "metric_from_json", "metric_to_json", "pairs_from_json",
            "pairs_to_json", "pairs_text", "read_json", "save_metric", "save_pairs"]
@@ -22,18 +23,6 @@ __all__ = ["load_metric", "load_pairs", "metric_from_json", "metric_to_json", "p
 
 def _fail(file, fld, msg):
     raise InputError(file, fld, msg)
-
-
-def read_json(path):
-    """A JSON file's content (InputError naming the file, or the line of a syntax error)."""
-    try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as e:
-        _fail(path, "", f"cannot read: {e.strerror}")
-    except UnicodeDecodeError:
-        _fail(path, "", "not a UTF-8 text file")
-    except json.JSONDecodeError as e:
-        _fail(path, f"line {e.lineno}", f"not JSON: {e.msg}")
 
 
 # ----- metric ---------------------------------------------------------------------------------

@@ -28,11 +28,11 @@ import dataclasses
 import io
 import re
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 
 from mechhw.errors import InputError
+from mechhw.files.toml import read_text
 
 __all__ = ["MAX_POINTS", "MIN_POINTS", "SVG_POINTS", "Target", "load_target", "parse_csv", "parse_svg",
            "parse_svg_path", "validate"]
@@ -208,19 +208,8 @@ def parse_svg(text: str, source: str = "<svg>") -> Target:
     return Target(t.points, None, source, note)
 
 
-def _read(path) -> str:
-    try:
-        return Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, "", "no such file") from None
-    except IsADirectoryError:
-        raise InputError(path, "", "is a directory, not a file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(path, "", f"cannot read: {getattr(e, 'strerror', None) or e}") from None
-
-
 def load_target(path) -> Target:
     """A Target from a ``.csv`` or ``.svg`` file (by extension; anything else is read as CSV)."""
     if str(path).lower().endswith(".svg"):
-        return parse_svg(_read(path), str(path))
-    return parse_csv(_read(path), str(path))
+        return parse_svg(read_text(path), str(path))
+    return parse_csv(read_text(path), str(path))
