@@ -351,8 +351,8 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     first); ``walls`` overrides the automatic choice of support-wall slices; ``progress(msg)``
     gets one line per stage. Raises ``InputError`` (bad file), ``FabricationError`` or
     ``LayeringInfeasible`` (exit 3, nothing written)."""
-    from mechhw.design import layering, outlines, solver, support
-    from mechhw.fab.export import fabrication_files, to_trimesh
+    from mechhw.design import layering, outlines, solver
+    from mechhw.fab.export import fabrication_files
     from mechhw.fab.motion import placements
     from mechhw.fab.parts import WallSpec, build_parts, layer_stack
     from mechhw.fab.gears import spur_outline
