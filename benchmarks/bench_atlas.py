@@ -5,6 +5,12 @@ Writes the ``## Motion atlas at scale`` section of benchmarks/RESULTS.md and
 
     python benchmarks/bench_atlas.py [--sizes 24000,240000,1000000]
     python benchmarks/bench_atlas.py --saturation [--budget S]
+    python benchmarks/bench_atlas.py --explore-speed [--curves N]
+
+0. Exploration speed (``--explore-speed``): curves/s of ``database.explore`` through the
+   general path (``types.ParamType.simulate`` with its design margins) against the
+   closed-form exploration it replaced (``database.py`` of commit BASELINE_COMMIT, loaded
+   from git into this process), interleaved in one run, same seeds.
 
 1. Saturation: every database type explored (2-worker LocalCluster, one task per type) at
    the default radius and at half of it, until ``patience`` probes bring nothing new (the
@@ -36,6 +42,7 @@ from scipy.spatial import cKDTree  # noqa: E402
 from mechhw.design import atlas as A  # noqa: E402
 from mechhw.design import curves as cv  # noqa: E402
 from mechhw.design import database as D  # noqa: E402
+from mechhw.design import disk_index as DI  # noqa: E402
 from mechhw.design import mechanisms as M  # noqa: E402
 from mechhw.design import types as ty  # noqa: E402
 from mechhw.design.metric import default_metric  # noqa: E402
@@ -60,7 +67,9 @@ class Deadline:
 
 def saturation(budget: float, types=None, radii=(D.DEFAULT_RADIUS, D.DEFAULT_RADIUS / 2)):
     from mechhw.jobs import atlas
+    from mechhw.jobs.db import parse_types
 
+    types = parse_types(types)  # names and mechanism-type files
     rows = []
     with atlas.cluster_client(workers=2) as client:
         for radius in radii:
@@ -72,21 +81,45 @@ def saturation(budget: float, types=None, radii=(D.DEFAULT_RADIUS, D.DEFAULT_RAD
                 nbytes = sum(a[sel].nbytes for a in (db.params, db.curves)) + 2 * sum(
                     getattr(db.descriptors, k)[sel].nbytes for k in ("features", "points", "kappa", "l_max", "rotation"))
                 rows.append((radius, t, s["accepted"], s["probes"], s["infeasible"], s["rejected"], s["seconds"],
-                             s["saturated"], nbytes))
+                             s["saturated"], nbytes, s["batches"], s["peak_bytes"]))
             rows.append((radius, "all (2 workers, wall)", len(db), sum(s["probes"] for s in db.stats.values()),
-                         None, None, wall, all(s["saturated"] for s in db.stats.values()), None))
+                         None, None, wall, all(s["saturated"] for s in db.stats.values()), None, None, None))
     return rows
 
 
+def reject_speed(types, curves: int, radius: float = D.DEFAULT_RADIUS):
+    """Rows (type, curves, probes, s linear, s index, same accepted set): ``explore(type,
+    max_curves=curves)`` with the linear rejection test (``index_buffer=None``, every stored curve
+    bounded per probe: the test before the index) and with the k-d tree index, one after the
+    other in one process, same seed; the accepted parameters compared array for array."""
+    rows = []
+    for name in types:
+        D.explore(name, max_curves=50, seed=1)  # warm-up (compiled kernels, caches)
+        t0 = time.perf_counter()
+        lin = D.explore(name, max_curves=curves, seed=0, radius=radius, index_buffer=None)
+        t1 = time.perf_counter()
+        idx = D.explore(name, max_curves=curves, seed=0, radius=radius)
+        t2 = time.perf_counter()
+        same = np.array_equal(lin.params, idx.params) and lin.probes == idx.probes
+        rows.append((Path(name).stem, idx.accepted, idx.probes, t1 - t0, t2 - t1, same))
+    return rows
+
+
+def index_bytes_per_curve(n: int = 64) -> int:
+    """Bytes per stored curve of the rejection index (``disk_index.DiskIndex``) at full capacity:
+    descriptors, spectra, lower-bound coordinates, the tree's index entry."""
+    c = 6 + 2 * n + n + 1 + 4  # features, points, kappa, l_max, rotation (float64)
+    return 8 * c + 16 * 3 * (n // 2 + 1) + 8 * 2 + 8 * (10 + 3 * A.HARMONICS) + 8
+
+
 def synthetic(n: int, seed: int = 0):
-    """(curves (n, 96, 2) float32, shape descriptors) of uniform parameters of the 8 types whose
-    closed-form trace closes (not screened by the types' checks: only the query's cost matters)."""
+    """(curves (n, 96, 2) float32, shape descriptors) of uniform parameters of the 8 types that
+    pass the general check (not Poisson-disk: only the query's cost matters)."""
     rng = np.random.default_rng(seed)
-    t = np.arange(D.N_TRACE) / D.N_TRACE
     per = -(-n // len(M.DATABASE_TYPES))
     curves = []
     for name in M.DATABASE_TYPES:
-        mt = M.get(name)
+        mt = ty.builtin(name)
         got = 0
         while got < per:
             P = rng.uniform(mt.lower, mt.upper, (min(2 * (per - got), 20_000), mt.nparams))
@@ -143,6 +176,44 @@ def plan_growth():
     return out
 
 
+BASELINE_COMMIT = "d698158"  # the last database.py that explored through the closed-form traces
+SPEED_HEADING = "## Motion atlas: exploration through the general path"
+
+
+def _baseline_database():
+    """``mechhw.design.database`` as of BASELINE_COMMIT (closed-form ``trace_batch`` and
+    ``valid_batch``), as a separate module of this process."""
+    import importlib.util
+    import subprocess
+
+    src = subprocess.run(["git", "show", f"{BASELINE_COMMIT}:mechhw/design/database.py"], cwd=ROOT.parent,
+                         check=True, capture_output=True, text=True).stdout
+    spec = importlib.util.spec_from_loader("baseline_database", loader=None)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["baseline_database"] = mod  # dataclasses look their module up
+    exec(compile(src, f"{BASELINE_COMMIT}:mechhw/design/database.py", "exec"), mod.__dict__)
+    return mod
+
+
+def explore_speed(curves: int, types, repeat: int = 2):
+    """Rows (type, curves, probes, s general, s closed form, curves/s each), best of ``repeat``
+    interleaved runs of ``explore(type, max_curves=curves)``, same seed."""
+    old = _baseline_database()
+    rows = []
+    for name in types:
+        best = {"new": (np.inf, None), "old": (np.inf, None)}
+        for _ in range(repeat):
+            for key, fn in (("old", old.explore), ("new", D.explore)):
+                t0 = time.perf_counter()
+                s = fn(name, max_curves=curves, seed=0)
+                dt = time.perf_counter() - t0
+                if dt < best[key][0]:
+                    best[key] = (dt, s)
+        (tn, sn), (to, so) = best["new"], best["old"]
+        rows.append((name, sn.accepted, sn.probes, so.accepted, so.probes, tn, to))
+    return rows
+
+
 def _best(fn, repeat=3):
     fn()
     best = np.inf
@@ -158,24 +229,81 @@ def main():
     ap.add_argument("--budget", type=float, default=20.0, help="s per type and radius for saturation")
     ap.add_argument("--sizes", default="24000,240000,1000000")
     ap.add_argument("--saturation", action="store_true", help="only the saturation section (its own heading)")
+    ap.add_argument("--explore-speed", action="store_true", help="only the exploration-speed section")
+    ap.add_argument("--curves", type=int, default=2000, help="explore speed: curves per type")
+    ap.add_argument("--compare-curves", type=int, default=8000,
+                    help="saturation: also time explore to this many curves, linear test against the index (0: skip)")
+    ap.add_argument("--compare-types", nargs="+", help="saturation: types of that comparison (default fourbar geared_fivebar_r-1)")
     ap.add_argument("--types", nargs="+", help="saturation: these types only (default the 8 database types)")
     ap.add_argument("--radii", default=f"{D.DEFAULT_RADIUS:g},{D.DEFAULT_RADIUS / 2:g}", help="saturation radii")
     args = ap.parse_args()
     t_start = time.perf_counter()
     w = default_metric().weights
+    if args.explore_speed:
+        types = args.types or ["fourbar", "jansen", "geared_fivebar_r-1", "geared_slider_r-1"]
+        rows = explore_speed(args.curves, types)
+        lines = [SPEED_HEADING, "", f"`python benchmarks/bench_atlas.py {' '.join(sys.argv[1:])}` on {machine()}; "
+                 f"total {time.perf_counter() - t_start:.0f} s.", "",
+                 f"`database.explore(type, max_curves={args.curves}, seed=0)`, best of 2 runs interleaved. General: "
+                 "every probe through `types.ParamType.simulate(check=True)` (the plan's compiled program over "
+                 "the parameter matrix, 96 phases, with the design margins of every dyad, slider and swivel). "
+                 f"Baseline: `database.py` of commit {BASELINE_COMMIT} (the type's hand-written `valid_batch`, "
+                 "then its closed-form `trace_batch`), loaded from git into the same process. The general "
+                 "check runs at the 96 traced phases with its margins tightened by `database.CHECK_ALLOWANCE` "
+                 "(0.5 deg, 0.25 mm), so it keeps a little less near the edges; the runs stop at 1000 curves or "
+                 "at 60 probes per wanted curve (Jansen's general run reached that first).", "",
+                 "| type | general: curves | probes | closed form: curves | probes | general s | closed form s | "
+                 "general curves/s | closed form curves/s | general / closed form |",
+                 "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for name, n, pr, no, po, tn, to in rows:
+            lines.append(f"| {name} | {n} | {pr} | {no} | {po} | {tn:.2f} | {to:.2f} | {n / tn:.0f} | {no / to:.0f} | "
+                         f"{(n / tn) / (no / to):.2f} |")
+        text = "\n".join(lines) + "\n"
+        write_section(SPEED_HEADING, text)
+        print(text)
+        return
     if args.saturation:
+        cmp_types = args.compare_types or ["fourbar", "geared_fivebar_r-1"]
+        speed = reject_speed(cmp_types, args.compare_curves) if args.compare_curves else []
         sat = saturation(args.budget, args.types, [float(r) for r in args.radii.split(",")])
-        heading = SAT_HEADING + (f": {', '.join(args.types)}, {args.budget:g} s per type" if args.types else "")
+        names = [Path(t).stem if t.endswith(".toml") else t for t in args.types or []]
+        heading = SAT_HEADING + (f": {', '.join(names)}, {args.budget:g} s per type" if args.types else "")
+        if args.types and args.radii != ap.get_default("radii"):
+            heading += f", radius {args.radii}"
         lines = [heading, "", f"`python benchmarks/bench_atlas.py {' '.join(sys.argv[1:])}` on "
                  f"{machine()}; total {time.perf_counter() - t_start:.0f} s.", "",
-                 f"Stopping rule: {8 * D.BATCH} probes in a row without a new curve (saturated), or "
-                  f"{args.budget:g} s per type (budget). Memory: the stored arrays of the type (parameters, "
-                  "curves, both descriptor sets).", "",
-                  "| radius | type | curves | probes | infeasible | rejected | s | saturated | memory |",
-                  "|---|---|---:|---:|---:|---:|---:|---|---:|"]
-        for r, t, n, pr, inf, rej, s, sat_, nb in sat:
-            lines.append(f"| {r:g} | {t} | {n} | {pr} | {'' if inf is None else inf} | {'' if rej is None else rej} | "
-                         f"{s:.1f} | {'yes' if sat_ else 'no (budget)'} | {'' if nb is None else f'{nb / 2**20:.1f} MiB'} |")
+                 f"Stopping rule (`mechhw db build --saturate`): 8 probe batches ({8 * D.BATCH} probes) in a row "
+                  "without a new curve (saturated): if a probe still added a curve with probability p, 3072 "
+                  "empty probes in a row would happen with probability (1 - p)^3072, under 5 % for p = 0.1 %; "
+                  f"or {args.budget:g} s per type (budget). Every probe through the general path "
+                  "(`types.ParamType.simulate(check=True)`). Memory: the stored arrays of the type (parameters, "
+                  "curves, both descriptor sets). Rejection test: a k-d tree over the lower-bound coordinates of "
+                  f"the stored curves (rebuilt when {DI.BUFFER} new ones have gathered in a linear buffer), a ball "
+                  "query at the radius, the exact distance for the candidates only (`disk_index.DiskIndex`); "
+                  f"rejection index: its arrays per type ({index_bytes_per_curve()} B a curve: descriptors, FFT "
+                  "spectra, 19 coordinates; up to twice that while the arrays grow by doubling); largest test array: "
+                  "the buffer's bounds of one batch, or the tree's candidate pairs.", "",
+                  "| radius | type | curves | probes | batches | infeasible | rejected | s | curves/s | saturated | "
+                  "memory | rejection index | largest test array |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"]
+        per = index_bytes_per_curve()
+        for r, t, n, pr, inf, rej, s, sat_, nb, nbat, peak in sat:
+            lines.append(f"| {r:g} | {t} | {n} | {pr} | {'' if nbat is None else nbat} | {'' if inf is None else inf} | "
+                         f"{'' if rej is None else rej} | {s:.1f} | {n / s:.0f} | {'yes' if sat_ else 'no (budget)'} | "
+                         f"{'' if nb is None else f'{nb / 2**20:.1f} MiB'} | "
+                         f"{'' if nb is None else f'{n * per / 2**20:.1f} MiB'} | "
+                         f"{'' if peak is None else f'{peak / 2**20:.1f} MiB'} |")
+        if speed:
+            lines += ["", f"Rejection test before and after, same run: `database.explore(type, max_curves="
+                      f"{args.compare_curves}, seed=0)` with the linear test (`index_buffer=None`: every stored curve "
+                      "bounded for every probe, the test before the index) and with the k-d tree of lower bounds plus "
+                      f"a linear buffer of the newest {DI.BUFFER} (`disk_index.DiskIndex`, the default), one after the "
+                      "other in one process; the accepted parameters compared array for array.", "",
+                      "| type | curves | probes | linear s | index s | linear curves/s | index curves/s | index / linear "
+                      "| same accepted set |", "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+            for name, n, pr, tl, ti, same in speed:
+                lines.append(f"| {name} | {n} | {pr} | {tl:.1f} | {ti:.1f} | {n / tl:.0f} | {n / ti:.0f} | "
+                             f"{tl / ti:.2f} | {'yes' if same else 'NO'} |")
         text = "\n".join(lines) + "\n"
         write_section(heading, text)
         print(text)

@@ -44,6 +44,7 @@ def main() -> None:
     asm = grounded_to_shafts(load_assembly(path)) if path.suffix == ".toml" and "actuations" not in path.read_text() \
         else res.assembly
     base = best_of(lambda: simulate(asm, steps=STEPS), repeat=3)
+    sp = res.supports
     stages = " | ".join(f"{k} {v:.2f}" for k, v in res.seconds.items() if k != "total")
     name = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path.name
     text = f"""{HEADING}
@@ -58,6 +59,8 @@ def main() -> None:
 | ratio | {total / base:.0f}x |
 
 Stages (s): {stages}. Peak resident memory of the process: {rss:.0f} MiB. Budget: 2 min.
+Supports: walls in slots {sp.walls} ({sum(0 < k < res.layering.count for k in sp.walls)} between layers),
+{len(sp.supported)} shafts held, {len(sp.unsupported)} unsupported{': ' + ', '.join(sp.unsupported) if sp.unsupported else ''}.
 """
     write_section(HEADING, text)
     print(text)

@@ -5,9 +5,11 @@
    in simulated time with no bus; figure: simulated seconds per wall second (must be >= 2
    to serve a real-time bus with margin). Baseline in the same run: the same servo turning
    ``LoadCrank`` with the design's predicted load.
-2. Calibration: ``mechhw calib`` on the simulated servo (real-time bus on a pty) against the
-   weighted crank: wall time, against the simulated time its runs need (the ratio is the
-   overhead of homing, bus and fit).
+2. Calibration: ``mechhw calib`` on the simulated servo (``port = "sim"``, the driver's bus
+   answered in-process) against the weighted crank with injected imperfections, once on the
+   wall clock (the baseline: real time) and once on a ``VirtualClock`` (simulated time, as
+   the tests run it), one right after the other; wall and CPU time of each, their ratio, and
+   the figures each recovered.
 
 Writes the section "## Calibration (co-simulated servo)" of benchmarks/RESULTS.md.
 Run: python benchmarks/bench_calib.py [--seconds S] [--no-calib]
@@ -16,6 +18,7 @@ Run: python benchmarks/bench_calib.py [--seconds S] [--no-calib]
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -49,18 +52,23 @@ def servo_speed(plant, seconds: float) -> float:
     return seconds / wall
 
 
-def calib_time() -> tuple[float, float]:
+def calib_runs() -> tuple[float, list[tuple[str, float, float, object]]]:
+    """Simulated seconds of the runs, and (clock, wall s, CPU s, Calibration) per clock."""
+    from mechhw.drivers.base import VirtualClock, WallClock
     from mechhw.jobs.calib import calibrate
 
     rpms = (12.0, 24.0, 36.0)
     sim_s = sum(2 * (1.25 / (r / 60.0) + r / 60.0 / 2.0) for r in rpms)  # cruise + ramps at 2 rev/s^2
+    out = []
     with tempfile.TemporaryDirectory() as d:
         dev = Path(d) / "dev.toml"
         dev.write_text((ROOT / "configs/devices/sim-xm430.toml").read_text()
                        + "\n[sim]\nzero_offset_deg = 7.5\nbacklash_deg = 1.0\n")
-        t0 = time.perf_counter()
-        calibrate(dev, ROOT / "tests/data/weighted_crank.toml", Path(d) / "CAL.toml", rpms)
-        return time.perf_counter() - t0, sim_s
+        for name, clock in (("wall clock", WallClock()), ("VirtualClock", VirtualClock())):
+            t0, c0 = time.perf_counter(), time.process_time()
+            cal = calibrate(dev, ROOT / "tests/data/weighted_crank.toml", None, rpms, clock=clock)
+            out.append((name, time.perf_counter() - t0, time.process_time() - c0, cal))
+    return sim_s, out
 
 
 def main() -> None:
@@ -79,11 +87,19 @@ def main() -> None:
     text = ("Servo physics at 2 kHz (0.5 ms sub-steps) in velocity mode at 30 rpm, "
             f"{a.seconds:g} simulated s per run, no bus. Needs >= 2x real time.\n\n" + "\n".join(rows) + "\n")
     if not a.no_calib:
-        wall, sim_s = calib_time()
-        text += (f"\n`mechhw calib` on the simulated XM430 (weighted crank, 12/24/36 rpm both ways, real-time bus): "
-                 f"{wall:.1f} s wall for {sim_s:.1f} s of runs (x{wall / sim_s:.2f}).\n")
-        print(text.splitlines()[-1])
-    write_section(SECTION, machine() + "\n\n" + text)
+        sim_s, runs = calib_runs()
+        load = os.getloadavg()[0]
+        text += (f"\n`mechhw calib` on the simulated XM430 (weighted crank with 7.5 deg zero offset and 1.0 deg "
+                 f"backlash injected, 12/24/36 rpm both ways: {sim_s:.1f} s of runs), wall clock then VirtualClock, "
+                 f"back to back, load average {load:.1f}:\n\n"
+                 "| clock | wall s | CPU s | wall / wall-clock run | zero offset deg | backlash deg | Kt N m/A |\n"
+                 "|---|---|---|---|---|---|---|\n")
+        base = runs[0][1]
+        for name, wall, cpu, cal in runs:
+            text += (f"| {name} | {wall:.1f} | {cpu:.1f} | {wall / base:.2f} | {cal.zero_offset_deg:.3f} | "
+                     f"{cal.backlash_deg:.3f} | {cal.torque_constant_Nm_per_A:.4f} |\n")
+        print(text)
+    write_section(SECTION, f"{machine()}, load average {os.getloadavg()[0]:.1f} at the end\n\n" + text)
 
 
 if __name__ == "__main__":

@@ -10,9 +10,13 @@ ratios travel better than milliseconds):
 * gear train (an input driver and four driving gears connected step by step, Problem 9 and
   the integer re-solve), SLSQP with analytic Jacobians against SLSQP with finite differences.
 
-Writes the ``## Gears`` section of benchmarks/RESULTS.md and prints it.
+Writes the ``## Gears`` section of benchmarks/RESULTS.md and prints it. With ``--teeth``
+it writes the ``## Printed non-circular teeth`` section instead: the rack-cut, checked outlines
+of ``fab.gears.noncircular_teeth`` against the teeth laid along the pitch curves
+(``NoncircularPair.outlines``, what ``mechhw gears noncircular`` draws), in time and in the
+gaps shapely measures between the placed gears at 1440 phases.
 
-    python benchmarks/bench_gears.py
+    python benchmarks/bench_gears.py [--teeth]
 """
 
 from __future__ import annotations
@@ -114,5 +118,64 @@ error of the dense roll); the finite-difference train ends with {'the same' if s
     print(text)
 
 
+TEETH_HEADING = "## Printed non-circular teeth"
+
+
+def _elliptic(a=30.0, e=0.5, n=64):
+    k = (1 - e) / (1 + e)
+    u = np.arange(1, n) / n
+    f = (2 * np.arctan(k * np.tan(np.pi * u)) + 2 * np.pi * np.round(u)) / (2 * np.pi)
+    return NoncircularPair(PhaseProfile(u, f), 2 * a)
+
+
+def _gaps(pair, o1, o2, phases=1440):
+    """(phases overlapping, min gap, max gap) mm of the placed gears at ``phases`` phases (shapely)."""
+    import shapely
+
+    def rot(xy, t):
+        c, s = math.cos(t), math.sin(t)
+        return xy @ np.array([[c, s], [-s, c]])
+
+    bad, gaps = 0, []
+    for u in (np.arange(phases) + 0.37) / phases:
+        q1 = shapely.Polygon(rot(o1, 2 * np.pi * u))
+        q2 = shapely.Polygon(rot(o2, -2 * np.pi * float(pair.profile(u))) + [pair.distance, 0.0])
+        if q1.intersects(q2) and q1.intersection(q2).area > 0:
+            bad += 1
+        else:
+            gaps.append(q1.distance(q2))
+    return bad, min(gaps), max(gaps)
+
+
+def main_teeth() -> None:
+    from mechhw.design.printing import DEFAULT_PROFILE
+    from mechhw.fab.gears import noncircular_teeth
+
+    rows = []
+    for label, pair in (("timing profile, A = 60 mm", NoncircularPair(PhaseProfile(*PROFILE), 60.0)),
+                        ("focal ellipses e = 0.5, A = 60 mm", _elliptic())):
+        n, m = pair.fit_teeth(module=1.5)
+        t_cut = best_of(lambda: noncircular_teeth(pair, n, m, DEFAULT_PROFILE), repeat=2)
+        t_lay = best_of(lambda: pair.outlines(n, m), repeat=3)
+        cut = noncircular_teeth(pair, n, m, DEFAULT_PROFILE)
+        lay = pair.outlines(n, m)
+        g_cut, g_lay = _gaps(pair, cut.outline1, cut.outline2), _gaps(pair, *lay)
+        rows.append(f"| {label}, {n} teeth | {t_cut:.2f} s | {1e3 * t_lay:.0f} ms | {t_cut / t_lay:.0f}x | "
+                    f"{g_cut[0]} / {g_cut[1]:.3f} / {g_cut[2]:.3f} | {g_lay[0]} / {g_lay[1]:.3f} / {g_lay[2]:.3f} | "
+                    f"{cut.trimmed_phases} |")
+    text = f"""{TEETH_HEADING}
+
+{machine()}. `python benchmarks/bench_gears.py --teeth`; best of 2 (rack cut) and 3 (laid teeth).
+Backlash 0.15 mm per gear (normal gap per flank side 0.141 mm when centred). Gaps: phases
+overlapping / smallest gap / largest per-phase gap, mm, shapely over 1440 phases.
+
+| pair | rack cut + 720-phase check | laid teeth (baseline) | ratio | rack cut: overlaps / min / max | laid: overlaps / min / max | phases trimmed |
+|---|---|---|---|---|---|---|
+{chr(10).join(rows)}
+"""
+    write_section(TEETH_HEADING, text)
+    print(text)
+
+
 if __name__ == "__main__":
-    main()
+    main_teeth() if "--teeth" in sys.argv[1:] else main()

@@ -7,10 +7,12 @@ harness sees exactly the queued number of STEP edges, and the rate it measures o
 the pin is within 0.1 % of the command. The figures go to benchmarks/RESULTS.md
 under "## Stepper firmware (simavr)" (only that section is replaced).
 
-Baseline: Klipper's published step-rate benchmark reaches about 157k steps/s on a
-16 MHz AVR (ATmega2560/328P class); the ratio below is ours / 157000.
+Baselines: the same sweep, in the same run, on the firmware of a git revision
+(``--baseline-ref``, default HEAD: the committed firmware, built into a temporary
+directory), so a firmware change shows as a ratio; and Klipper's published step-rate
+benchmark, about 157k steps/s on a 16 MHz AVR (ATmega2560/328P class).
 
-Run: python benchmarks/bench_stepper.py [--quick]
+Run: python benchmarks/bench_stepper.py [--quick] [--baseline-ref REF | --no-baseline]
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ from __future__ import annotations
 import argparse
 import datetime
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -58,8 +62,23 @@ def trial(sim: StepperSim, c: RawClient, rate: float, seconds: float, traffic: b
                 measured=measured, ok=ok, min_interval=s["w_min_interval_cycles"])
 
 
-def sweep(quick: bool) -> tuple[list[dict], float]:
-    with StepperSim() as sim:
+def baseline_elf(ref: str, tmp: Path) -> Path:
+    """Build the firmware of git revision ``ref`` into ``tmp`` (read-only use of git)."""
+    src = tmp / "firmware"
+    src.mkdir()
+    names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", f"{ref}:mechhw/firmware"],
+                           capture_output=True, text=True, check=True).stdout.split()
+    for name in names:
+        if name.endswith((".c", ".h")) or name == "Makefile":
+            blob = subprocess.run(["git", "-C", str(ROOT), "show", f"{ref}:mechhw/firmware/{name}"],
+                                  capture_output=True, check=True).stdout
+            (src / name).write_bytes(blob)
+    subprocess.run(["make", "-s", "-C", str(src), f"BUILD={tmp / 'build'}"], check=True, capture_output=True)
+    return tmp / "build" / "stepper.elf"
+
+
+def sweep(quick: bool, elf: Path | None = None) -> tuple[list[dict], float]:
+    with StepperSim(elf=elf) as sim:
         c = RawClient(sim.port)
         c.ok(P.req_connect(1))
         c.ok(P.req_set_watchdog(60000))
@@ -91,7 +110,19 @@ def sweep(quick: bool) -> tuple[list[dict], float]:
     return rows, last_ok
 
 
-def write_section(rows: list[dict], best: float) -> str:
+def _table(rows: list[dict]) -> list[str]:
+    lines = [
+        "| commanded steps/s | interval ticks | steps | missed | pin steps | pin-measured steps/s | min interval (cycles) | sustained |",
+        "|---:|---:|---:|---:|---:|---:|---:|:--:|",
+    ]
+    for r in rows:
+        note = f" ({r['note']})" if r.get("note") else ""
+        lines.append(f"| {r['rate']:.0f}{note} | {r['interval']} | {r['count']} | {r['missed']} | {r['pin_steps']} | "
+                     f"{r['measured']:.1f} | {r['min_interval']} | {'yes' if r['ok'] else 'no'} |")
+    return lines
+
+
+def write_section(rows: list[dict], best: float, base: tuple[str, list[dict], float] | None = None) -> str:
     ratio = best / KLIPPER_AVR_STEPS_PER_S
     lines = [
         SECTION,
@@ -104,13 +135,14 @@ def write_section(rows: list[dict], best: float) -> str:
         f"**Highest sustained rate: {best / 1000:.1f} k steps/s** = {ratio:.2f} x Klipper's ~157 k steps/s "
         "on the same class of chip (Klipper: hand-tuned ISR, 16-bit timer math; ours: plain C, 32-bit clock).",
         "",
-        "| commanded steps/s | interval ticks | steps | missed | pin steps | pin-measured steps/s | min interval (cycles) | sustained |",
-        "|---:|---:|---:|---:|---:|---:|---:|:--:|",
     ]
-    for r in rows:
-        note = f" ({r['note']})" if r.get("note") else ""
-        lines.append(f"| {r['rate']:.0f}{note} | {r['interval']} | {r['count']} | {r['missed']} | {r['pin_steps']} | "
-                     f"{r['measured']:.1f} | {r['min_interval']} | {'yes' if r['ok'] else 'no'} |")
+    if base is not None:
+        ref, _, base_best = base
+        lines += [f"Same run, the firmware of `{ref}` (built from git): **{base_best / 1000:.1f} k steps/s**; "
+                  f"this tree / that = **{best / base_best:.3f}**.", ""]
+    lines += _table(rows)
+    if base is not None:
+        lines += ["", f"Baseline firmware (`{base[0]}`), same run:", ""] + _table(base[1])
     lines.append("")
     section = "\n".join(lines)
     write_results_section(SECTION, section)
@@ -121,18 +153,25 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="coarse sweep only")
     ap.add_argument("--no-write", action="store_true", help="print, do not touch RESULTS.md")
+    ap.add_argument("--baseline-ref", default="HEAD", help="git revision whose firmware is the same-run baseline")
+    ap.add_argument("--no-baseline", action="store_true", help="only this tree's firmware")
     a = ap.parse_args(argv)
     why = toolchain_missing()
     if why:
         print(f"skipped: {why}")
         return 0
+    base = None
+    if not a.no_baseline:
+        with tempfile.TemporaryDirectory() as tmp:
+            base_rows, base_best = sweep(a.quick, baseline_elf(a.baseline_ref, Path(tmp)))
+        base = (a.baseline_ref, base_rows, base_best)
     rows, best = sweep(a.quick)
     if a.no_write:
         for r in rows:
             print(r)
         print("best", best, "ratio", best / KLIPPER_AVR_STEPS_PER_S)
     else:
-        print(write_section(rows, best))
+        print(write_section(rows, best, base))
     return 0
 
 

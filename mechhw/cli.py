@@ -58,9 +58,9 @@ def _add_sim(sub) -> None:
     d.add_argument("--tcp", type=int, metavar="PORT", help="also listen on 127.0.0.1:PORT (socket:// transport)")
     d.set_defaults(func=_run_sim_dxl)
     s = kinds.add_parser("stepper", help="our stepper firmware under simavr; prints 'port: /dev/pts/N' first")
-    s.add_argument("--load", metavar="DESIGN", help="design TOML whose crank load the motor turns")
+    s.add_argument("--load", metavar="DESIGN", help="design TOML: the motor turns its MuJoCo model (needs --pull-out)")
     s.add_argument("--pull-out", type=float, default=0.0,
-                   help="motor pull-out torque at standstill, N m: steps past it are missed (default 0: never)")
+                   help="motor holding torque at standstill, N m: the rotor slips past it (needed with --load)")
     s.add_argument("--no-load-rpm", type=float, default=600.0, help="motor rpm where pull-out falls to 0 (600)")
     s.add_argument("--tcp", type=int, metavar="PORT", help="also listen on 127.0.0.1:PORT (socket:// transport)")
     s.set_defaults(func=_run_sim_stepper)
@@ -121,8 +121,14 @@ def _add_db(sub) -> None:
     p = sub.add_parser("db", help="the motion database of mechanism curves (paper Sec. 4.1)")
     dsub = p.add_subparsers(dest="db_command", metavar="ACTION", required=True)
     b = dsub.add_parser("build", help="explore the mechanism types by Poisson-disk sampling; writes an NPZ")
-    b.add_argument("--types", nargs="+", help="mechanism types (default: the 8 geared types)")
+    b.add_argument("--types", nargs="+", metavar="TYPE",
+                   help="mechanism types: built-in names and/or mechanism-type files (*.toml, "
+                        "docs/mechanism-types.md), space- or comma-separated (default: the 8 geared types)")
     b.add_argument("--max-per-type", type=int, default=3000, help="curves per type (default 3000)")
+    b.add_argument("--saturate", action="store_true",
+                   help="no cap on the curves: each type runs until --patience probe batches in a row add none")
+    b.add_argument("--patience", type=int, default=8,
+                   help="probe batches (384 probes each) without a new curve that end a type (default 8)")
     b.add_argument("--workers", type=int, default=2,
                    help="worker processes: a dask LocalCluster (or a process pool without dask) (default 2)")
     b.add_argument("--scheduler", metavar="ADDRESS", help="run on this dask.distributed scheduler (docs/atlas.md)")
@@ -139,7 +145,7 @@ def _run_db_build(args) -> int:
 
     db, out = build_database(args.types, max_per_type=args.max_per_type, workers=args.workers, seed=args.seed,
                              radius=args.radius, out=args.out, metric_path=args.metric, scheduler=args.scheduler,
-                             shards=args.shards)
+                             shards=args.shards, saturate=args.saturate, patience=args.patience)
     for t, s in db.stats.items():
         print(f"{t}: {s['accepted']} curves from {s['probes']} probes ({s['infeasible']} infeasible, "
               f"{s['rejected']} rejected) in {s['seconds']:.1f} s{' (saturated)' if s['saturated'] else ''}")
@@ -407,13 +413,25 @@ def _add_build(sub) -> None:
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.add_argument("--check-phases", type=int, default=72, help="phases of the exact intersection check, a divisor "
                                                                 "of 72 (default 72)")
+    p.add_argument("--walls", default=None, metavar="SLOTS",
+                   help="support-wall slots, e.g. 0,3,7 (0: below the layer stack, k: between layers k-1 and k, "
+                        "the layer count: above it); default: a character's [supports], else the fewest that hold "
+                        "every shaft")
     p.set_defaults(func=_run_build)
 
 
 def _run_build(args) -> int:
     from mechhw.jobs.build import build_file
 
-    res = build_file(args.file, args.out, check_steps=args.check_phases, progress=lambda m: print("- " + m, flush=True))
+    walls = None
+    if args.walls is not None:
+        try:
+            walls = [int(k) for k in args.walls.split(",") if k.strip()]
+        except ValueError:
+            raise InputError("<command line>", "--walls",
+                             f"must be slot numbers separated by commas, got {args.walls!r}") from None
+    res = build_file(args.file, args.out, check_steps=args.check_phases, walls=walls,
+                     progress=lambda m: print("- " + m, flush=True))
     print(res.summary())
     print(f"wrote {len(res.files)} files in {args.out}/ (report.md, parts/, assembly.3mf, motion.csv, layers.svg, "
           f"layers.dxf, design.toml, animation.gif) in {res.seconds['total']:.1f} s")

@@ -32,12 +32,12 @@ class _Bar:
 
 @contextlib.contextmanager
 def bar(total: int, label: str = "", stream=None):
-    """A progress bar of ``total`` steps on ``stream`` (default stderr): redrawn at most every
+    """A progress bar of ``total`` steps (None: a counter) on ``stream`` (default stderr): redrawn at most every
     0.1 s on a terminal, every 2 s (one line each) elsewhere, e.g. a CI log."""
     from tqdm import tqdm
 
     stream = stream or sys.stderr
     tty = hasattr(stream, "isatty") and stream.isatty()
-    with tqdm(total=max(int(total), 1), desc=label, file=stream, mininterval=0.1 if tty else 2.0,
+    with tqdm(total=None if total is None else max(int(total), 1), desc=label, file=stream, mininterval=0.1 if tty else 2.0,
               dynamic_ncols=tty, ncols=None if tty else 100, ascii=not tty, leave=True) as t:
         yield _Bar(t)

@@ -113,3 +113,69 @@ def test_bundled_character_parts_disjoint_on_a_subset_of_phases(built_character)
 
     _, out, _, _ = built_character
     assert overlaps(out, every=9) == []
+
+
+def test_bundled_character_holds_every_shaft_with_walls_between_layers(built_character):
+    """No shaft is left unsupported: one that both outer slots are closed to is held by a wall
+    between layers. From the files: every held shaft's STL, placed by motion.csv, runs through
+    the walls holding it (a wall piece per chosen slot, at the shaft's axis)."""
+    from tests.test_cli_build import read_motion, solids
+
+    name, out, res, _ = built_character
+    sp, m = res.supports, res.layering.count
+    assert sp.unsupported == [], sp.why
+    inner = [s for s, r in sp.reach.items() if not set(r) & {0, m}]
+    for s in inner:
+        assert any(0 < k < m for k in sp.supported[s]), s
+    if name == "froggy":
+        assert inner  # froggy needs a wall between layers: the old outer-only walls left 3 shafts over
+    _, names, M = read_motion(out)
+    walls = [n for n in names if n.startswith("wall:")]
+    sol = dict(zip(names, solids(out, names)))
+
+    def zspan(n):
+        bb = np.asarray(sol[n].bounding_box(), float)
+        z = M[0, names.index(n), 2, 3]
+        return z + bb[2], z + bb[5], np.asarray(sol[n].transform(M[0, names.index(n), :3, :]).bounding_box())
+
+    slot_name = {0: "bottom", m: "top"}
+    for shaft, slots in sp.supported.items():
+        comps = {c.removeprefix("shaft ") for c in shaft.split(" + ")}
+        part = next(n for n in names if n.startswith("shaft:") and comps <= set(n[6:].split("+")))
+        lo, hi, bb = zspan(part)
+        xy = (bb[:2] + bb[3:5]) / 2
+        for k in slots:
+            base = "wall:" + slot_name.get(k, f"between_{k - 1}_{k}")
+            pieces = [w for w in walls if w.split(".")[0] == base]
+            assert pieces, (shaft, k)
+            held = [w for w in pieces if np.all(zspan(w)[2][:2] <= xy) and np.all(xy <= zspan(w)[2][3:5])]
+            assert held, (shaft, k)
+            wlo, whi, _ = zspan(held[0])
+            assert lo < wlo and whi < hi, (shaft, k, lo, hi, wlo, whi)
+
+
+def test_a_wall_is_its_bearings_hull_minus_where_crossing_pins_move():
+    """Two shafts 40 mm apart: the wall is the hull of 64-gons of radius R (bearing + link margin)
+    round them, area A64 + 80 R. A pin moving across it in the band 18 <= x <= 22 cuts it in two
+    pieces of (A64 + 72 R) / 2 each (less the two square corners the opening by half the min
+    wall rounds: under 2 r^2 between them), one bearing each; a pin circling the first shaft
+    takes that piece away with what its path encloses."""
+    shapely = pytest.importorskip("shapely")
+    from mechhw.design.printing import DEFAULT_PROFILE as prof
+    from mechhw.jobs.build_supports import _pieces
+
+    R = prof.bearing_radius + prof.link_margin
+    a64 = 32 * R ** 2 * np.sin(2 * np.pi / 64)
+    held = [np.array([0.0, 0.0]), np.array([40.0, 0.0])]
+    band = shapely.box(18, -50, 22, 50)
+    pieces = _pieces("w", held, held, [band], 5.0, prof, shapely)
+    assert [p.name for p in pieces] == ["w", "w.2"]
+    r = prof.min_wall / 2
+    for p in pieces:
+        area = shapely.Polygon(p.outline).area
+        assert (a64 + 72 * R) / 2 - 2 * r ** 2 < area < (a64 + 72 * R) / 2
+        assert len(p.bearings) == 1 and p.z == 5.0 and p.thickness == prof.link_thickness
+    loop = shapely.Point(0, 0).buffer(3.5).difference(shapely.Point(0, 0).buffer(2.5))
+    (right,) = _pieces("w", held, held, [band, loop], 5.0, prof, shapely)
+    np.testing.assert_allclose(right.bearings, [[40.0, 0.0]])
+    assert (a64 + 72 * R) / 2 - 2 * r ** 2 < shapely.Polygon(right.outline).area < (a64 + 72 * R) / 2

@@ -251,3 +251,49 @@ def test_character_builds_with_its_parts_as_plates(one_leg):
 
     tr = simulate(load_assembly(one_leg / "design.toml"), steps=72)
     assert tr.markers.shape == (72, len(char["actuations"]), 3)
+
+
+def test_walls_chosen_on_the_command_line(tmp_path, capsys):
+    """``--walls`` with no slot: the shaft the top wall held in the automatic build is now
+    unsupported, and the report says which slots could have held it."""
+    out = tmp_path / "out"
+    assert main(["build", str(EXAMPLES / "jansen.toml"), "--out", str(out), "--check-phases", "1", "--walls", ""]) == 0
+    text = (out / "report.md").read_text()
+    assert "0 support wall(s) in slots []" in text
+    assert "`shaft upper + shaft link_c`: it can be held only in slot(s) [" in text
+    assert not [n for n in read_motion(out)[1] if n.startswith("wall:")]
+
+
+@pytest.mark.parametrize("args, field", [(["--walls", "1,x"], "--walls"), (["--walls", "0,9"], "walls")])
+def test_bad_wall_slots_exit_2_nothing_written(tmp_path, capsys, args, field):
+    out = tmp_path / "out"
+    assert main(["build", str(EXAMPLES / "jansen.toml"), "--out", str(out), "--check-phases", "1", *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0] and ("0..4" in err[0] or "commas" in err[0]), err
+    assert not out.exists()
+
+
+def test_bad_supports_table_of_a_character_exit_2_nothing_written(tmp_path, capsys):
+    src = (ROOT / "configs" / "characters" / "froggy.toml").read_text()
+    bad = tmp_path / "froggy.toml"
+    bad.write_text(src + '\n[supports]\nwalls = [0, -1]\n')
+    out = tmp_path / "out"
+    assert main(["build", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "froggy.toml" in err[0] and "supports.walls" in err[0], err
+    assert not out.exists()
+
+
+def test_supports_table_reads_auto_or_slots():
+    from mechhw.errors import InputError
+    from mechhw.files.character import supports_walls
+
+    assert supports_walls({}) is None
+    assert supports_walls({"supports": {"walls": "auto"}}) is None
+    assert supports_walls({"supports": {"walls": [7, 0, 3, 0]}}) == [0, 3, 7]
+    assert supports_walls({"supports": {"walls": []}}) == []
+    for bad, field in (({"walls": [1.5]}, "supports.walls"), ({"walls": "all"}, "supports.walls"),
+                       ({"walls": [True]}, "supports.walls"), ({"wall": [0]}, "supports")):
+        with pytest.raises(InputError) as e:
+            supports_walls({"supports": bad}, "c.toml")
+        assert e.value.file == "c.toml" and e.value.field.startswith(field), (bad, e.value)

@@ -12,6 +12,7 @@ pytest.importorskip("dynamixel_sdk")
 
 from mechhw.design.dynamics import driver_torque  # noqa: E402
 from mechhw.design.solver import cycle_phases, simulate  # noqa: E402
+from mechhw.drivers.base import VirtualClock  # noqa: E402
 from mechhw.files.assembly import load_assembly  # noqa: E402
 from mechhw.files.device import load_device_config  # noqa: E402
 from mechhw.jobs.drive import design_load, drive  # noqa: E402
@@ -24,8 +25,9 @@ CRANK = ROOT / "tests" / "data" / "weighted_crank.toml"
 
 def test_weighted_crank_torque_matches_the_simulation(tmp_path):
     """A 1 kg weight at 50 mm on the crank: the servo's measured torque follows the
-    simulation's m g r cos(theta) (+ the drive's friction as an offset)."""
-    res = drive(CRANK, DEVICE, rpm=20, cycles=2, log=tmp_path / "run.csv")
+    simulation's m g r cos(theta) (+ the drive's friction as an offset). Driver and servo run
+    in simulated time (one VirtualClock): the result does not depend on the host's load."""
+    res = drive(CRANK, DEVICE, rpm=20, cycles=2, log=tmp_path / "run.csv", clock=VirtualClock())
     cruise = (res.time_s > 0.5) & (res.time_s < res.time_s[-1] - 0.5)
     # independent truth for the prediction: m g r cos(2 pi phase) at constant speed
     np.testing.assert_allclose(res.torque_pred[cruise], 1.0 * 9.81 * 0.05 * np.cos(2 * np.pi * res.phase_meas[cruise]),
@@ -43,7 +45,7 @@ def test_weighted_crank_torque_matches_the_simulation(tmp_path):
 
 def test_torque_limited_schedule_runs_within_the_device_limits(tmp_path):
     cfg = load_device_config(DEVICE)
-    res = drive(CRANK, cfg, kind="torque-limited", cycles=1.5, log=tmp_path / "run.csv")
+    res = drive(CRANK, cfg, kind="torque-limited", cycles=1.5, log=tmp_path / "run.csv", clock=VirtualClock())
     assert res.schedule.kind == "torque-limited"
     assert res.schedule.velocity_rps.max() <= cfg.max_rpm / 60 * 1.001
     acc = np.gradient(res.schedule.velocity_rps, res.schedule.time_s)

@@ -18,15 +18,19 @@ def _at_index(drv) -> bool:
     return "index" in str(drv.telemetry().extra.get("flags", "")).split("|")
 
 
-def calibrate_stepper(cfg, progress=None) -> Calibration:
-    """Home on the index, check one turn each way ends on it; the Calibration of ``cfg``."""
+def calibrate_stepper(cfg, progress=None, clock=None, design=None) -> Calibration:
+    """Home on the index, check one turn each way ends on it; the Calibration of ``cfg``.
+
+    ``clock`` is passed to ``open_device``, which refuses one for a stepper: its firmware
+    runs under simavr in real time. ``design`` (a design file): what a simulated stepper
+    turns (its MuJoCo model, with ``[sim] pull_out_torque_Nm``); None: an unloaded crank."""
     from mechhw.jobs.calib import device_identity
     from mechhw.jobs.drive import open_device
 
     o_index = cfg.options.get("index", False)
     if not o_index:
         raise DeviceError(cfg.name, "stepper calibration homes on the index sensor: set options.index = true")
-    with open_device(cfg) as drv:
+    with open_device(cfg, design=design, clock=clock) as drv:
         ident = device_identity(drv)
         drv.enable()
         drv.home()

@@ -18,26 +18,27 @@ import numpy as np
 
 from mechhw.design import curves as cv
 from mechhw.design import database
-from mechhw.design import mechanisms as mech
+from mechhw.design import types as ty
 
 __all__ = ["HARMONICS", "INDEX_MIN", "bound_coords", "cached_index", "explore_shard", "merge_shards", "nearest", "shard_box"]
 
 
 # ----- shards -----------------------------------------------------------------------------------------
-def shard_box(type_name: str, shard: int, shards: int):
+def shard_box(type_name, shard: int, shards: int):
     """(lower, upper) (k,) of shard ``shard`` of ``shards``: the type's box cut into equal slabs
-    along its first parameter."""
-    mt = mech.get(type_name)
+    along its first parameter. ``type_name``: a name or a ``types.ParamType``."""
+    mt = ty.get(type_name)
     lo, hi = mt.lower.copy(), mt.upper.copy()
     edges = np.linspace(mt.lower[0], mt.upper[0], shards + 1)
     lo[0], hi[0] = edges[shard], edges[shard + 1]
     return lo, hi
 
 
-def explore_shard(type_name: str, shard: int, shards: int, weights, **kwargs) -> database.TypeSamples:
+def explore_shard(type_name, shard: int, shards: int, weights, **kwargs) -> database.TypeSamples:
     """Explore one shard (``explore`` on ``shard_box``, its own random stream); with
     ``shards == 1`` exactly ``explore`` of the whole type. A plain top-level function of
-    plain arguments, so that process pools and cluster workers can run it."""
+    plain arguments (a built-in type's name, or a file-defined ``types.ParamType`` itself,
+    which the worker needs not know), so that process pools and cluster workers can run it."""
     from mechhw.design import metric as metric_mod
 
     m = metric_mod.Metric(np.asarray(weights, float))
@@ -54,8 +55,7 @@ def merge_shards(parts: list[database.TypeSamples], weights, radius: float,
     set again and depends only on the parts and their order, never on which finished first."""
     if len(parts) == 1:
         return parts[0]
-    mt = mech.get(parts[0].type)
-    anchor = mt.anchor(mt.default)[:2]
+    anchor = ty.get(parts[0].type).anchor
     kept_p, kept_c, stored = [], [], None
     extra = 0
     for s in parts:
@@ -75,7 +75,8 @@ def merge_shards(parts: list[database.TypeSamples], weights, radius: float,
         params, curves = params[:max_curves], curves[:max_curves]
     return database.TypeSamples(parts[0].type, params, curves, sum(s.probes for s in parts),
                                 sum(s.infeasible for s in parts), sum(s.rejected for s in parts) + extra,
-                                sum(s.seconds for s in parts), all(s.saturated for s in parts))
+                                sum(s.seconds for s in parts), all(s.saturated for s in parts),
+                                sum(s.batches for s in parts), max(s.peak_bytes for s in parts))
 
 
 # ----- exact nearest neighbours through a k-d tree of the lower-bound coordinates --------------------
@@ -94,23 +95,27 @@ def bound_coords(d: cv.Descriptors, weights, harmonics: int = HARMONICS) -> np.n
     (|Z_f| - |Z'_f|)^2; the frequencies beyond the ``h`` lowest (both signs) and 0 are
     bounded together by the gap of their energies. Likewise for the curvature (real rfft).
     With no harmonics split off this is ``curves.lower_bounds``; ``harmonics=0`` splits off
-    the mean (f = 0) only.
+    the mean (f = 0) only. Computed 100 k curves at a time; d's spectra are not cached (a
+    memory-mapped atlas keeps only these coordinates in memory).
     """
     w = np.asarray(weights, float)
     n = d.n
-    spec, norm2 = d._spectra()
     f = np.r_[0, np.arange(1, harmonics + 1), -np.arange(1, harmonics + 1)] % n
-    Z = np.empty((len(d), len(f)))
-    for s in range(0, len(d), 100_000):  # the complex DFT of 100 k curves at a time (memory)
-        p = d.points[s:s + 100_000]
-        Z[s:s + 100_000] = np.abs(np.fft.fft(p[..., 0] + 1j * p[..., 1], axis=1)[:, f])
-    z_rest = np.sqrt(np.maximum(n * norm2[0] - (Z**2).sum(1), 0.0))
     kf = np.arange(harmonics + 1)
-    mult = np.where((kf == 0) | (2 * kf == n), 1.0, 2.0)
-    K = np.abs(spec[2][:, kf]) * np.sqrt(mult)
-    k_rest = np.sqrt(np.maximum(n * norm2[1] - (K**2).sum(1), 0.0))
+    mult = np.sqrt(np.where((kf == 0) | (2 * kf == n), 1.0, 2.0))
     cz, ck = np.sqrt(w[6]) / n, np.sqrt(w[7] / n)
-    return np.column_stack([d.features * np.sqrt(w[:6]), cz * Z, cz * z_rest, ck * K, ck * k_rest])
+    out = np.empty((len(d), 6 + len(f) + 2 + len(kf)))
+    for s in range(0, len(d), 100_000):
+        part = d[s:s + 100_000]
+        p = part.points
+        Z = np.abs(np.fft.fft(p[..., 0] + 1j * p[..., 1], axis=1)[:, f])
+        norm_z, norm_k = (p**2).sum((1, 2)), (part.kappa**2).sum(1)
+        K = np.abs(np.fft.rfft(part.kappa, axis=1)[:, kf]) * mult
+        z_rest = np.sqrt(np.maximum(n * norm_z - (Z**2).sum(1), 0.0))
+        k_rest = np.sqrt(np.maximum(n * norm_k - (K**2).sum(1), 0.0))
+        out[s:s + len(part)] = np.column_stack([part.features * np.sqrt(w[:6]), cz * Z, cz * z_rest,
+                                                ck * K, ck * k_rest])
+    return out
 
 
 def cached_index(db, key, sub: cv.Descriptors, w):
@@ -126,28 +131,45 @@ def cached_index(db, key, sub: cv.Descriptors, w):
     return cache[key]
 
 
-def nearest(query: cv.Descriptors, db: cv.Descriptors, weights, k: int = 5, index=None, candidates: int = 256):
-    """``curves.nearest`` (exact top k, best first), through ``index`` (a k-d tree of
-    :func:`bound_coords` of db) when given: the ``candidates`` smallest lower bounds come from
-    the tree, then every curve whose bound can still beat the k-th distance (a ball query)
-    instead of a pass over the whole atlas. Same result as ``curves.nearest``."""
+def nearest(query: cv.Descriptors, db: cv.Descriptors, weights, k: int = 5, index=None,
+            candidates: tuple = (32, 256)):
+    """``curves.nearest`` (exact top k (k,) indices and distances, best first), through ``index``
+    (a k-d tree of :func:`bound_coords` of db) when given.
+
+    Best first: the tree gives the ``candidates[0]`` smallest lower bounds, they are evaluated
+    exactly, and while the largest bound taken is still below the k-th exact distance found,
+    the next count of ``candidates`` is taken (only the new ones evaluated); after the last, a
+    ball query gives every curve whose bound can still beat the k-th distance. Many new ones
+    at once are first sifted by the float32 path and its error bound. Every curve left out has
+    a bound, hence a distance, above the k-th: same result as ``curves.nearest``. Only the
+    rows evaluated are read from db (a memory-mapped atlas stays on disk).
+    """
     if index is None:
-        return cv.nearest(query, db, weights, k=k, candidates=candidates)
+        return cv.nearest(query, db, weights, k=k)
     w = np.asarray(weights, float)
     query, db = cv._common(query, db)
     k = min(int(k), len(db))
     phi = bound_coords(query, w, (index.m - 10) // 3)[0]  # the tree's harmonics: 10 + 3h coordinates
-    m = min(len(db), max(k, int(candidates)))
-    first = np.atleast_1d(index.query(phi, k=m)[1])
-    d2 = cv._exact_sq(query, db, w, first)
-    kth = np.partition(d2, k - 1)[k - 1]
-    # every curve with bound <= kth (slack for the rounding of the tree's distances)
-    ball = np.asarray(index.query_ball_point(phi, np.sqrt(kth) * (1 + 1e-9) + 1e-12), int)
-    rest = np.setdiff1d(ball, first)
-    if len(rest) > cv._EXACT_BUDGET:  # loose bound: sift with the float32 path and its error bound
-        f2, err = cv._fast_sq(query, db, w, rest)
-        kth = min(kth, np.partition(np.concatenate([d2, f2 + err]), k - 1)[k - 1])
-        rest = rest[f2 - err <= kth]
-    idx, d2 = np.concatenate([first, rest]), np.concatenate([d2, cv._exact_sq(query, db, w, rest)])
+    counts = [min(len(db), max(k, int(c))) for c in np.atleast_1d(candidates)]
+    done = np.zeros(0, np.intp)
+    idx, d2 = np.zeros(0, np.intp), np.zeros(0)
+    kth = np.inf
+    for r in range(len(counts) + 1):
+        if r < len(counts):
+            lb, got = index.query(phi, k=counts[r])
+            lb, got = np.atleast_1d(lb), np.atleast_1d(got)
+        else:  # every curve with bound <= kth (slack for the rounding of the tree's distances)
+            got = np.asarray(index.query_ball_point(phi, np.sqrt(kth) * (1 + 1e-9) + 1e-12), np.intp)
+        new = np.setdiff1d(got, done)
+        done = np.union1d(done, new)
+        if len(new) > cv._EXACT_BUDGET:  # loose bounds: sift with float32 and its error bound
+            f2, err = cv._fast_sq(query, db, w, new)
+            kth = min(kth, np.partition(np.concatenate([d2, f2 + err]), k - 1)[k - 1])
+            new = new[f2 - err <= kth]
+        idx, d2 = np.concatenate([idx, new]), np.concatenate([d2, cv._exact_sq(query, db, w, new)])
+        kth = np.partition(d2, k - 1)[k - 1]
+        # every curve not taken has a bound >= lb[-1]: done once that exceeds the k-th distance
+        if r == len(counts) or counts[r] >= len(db) or lb[-1] ** 2 > kth * (1 + 1e-9) + 1e-12:
+            break
     order = np.lexsort((idx, d2))[:k]  # ties broken by index: deterministic
     return idx[order], np.sqrt(d2[order])

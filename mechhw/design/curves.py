@@ -477,11 +477,14 @@ def _fast_sq(query: Descriptors, db: Descriptors, w: np.ndarray, idx=None):
     rounded), which bounds each offset's correlation and hence the max over offsets.
     """
     n = db.n
-    mat = db._fast()  # (3n, B) float32
-    _, norm2 = db._spectra()
-    full = idx is None or len(idx) > mat.shape[1] // 3  # a column gather costs ~ a GEMM pass
-    if not full:
-        mat, norm2 = mat[:, idx], norm2[:, idx]
+    full = idx is None or ("fast" in db._cache and len(idx) > len(db) // 3)  # a gather ~ a GEMM pass
+    if full:
+        mat, norm2 = db._fast(), db._spectra()[1]  # (3n, B) float32, (2, B)
+    elif "fast" in db._cache:
+        mat, norm2 = db._cache["fast"][:, idx], db._cache["norm2"][:, idx]
+    else:  # from the rows only (a memory-mapped atlas with no float32 matrix)
+        sub = db[np.asarray(idx)]
+        mat, norm2 = sub._fast(), sub._cache["norm2"]
     circ = (np.arange(n)[None, :] - np.arange(n)[:, None]) % n  # [l, m] -> m - l
     q, qk = query.points[0], query.kappa[0]
     qpos = np.concatenate([q[circ, 0], q[circ, 1]], axis=1).astype(np.float32)  # (n, 2n)
@@ -501,14 +504,23 @@ def _fast_sq(query: Descriptors, db: Descriptors, w: np.ndarray, idx=None):
     return d2, bound
 
 
+def _rows(db: Descriptors, idx) -> tuple[np.ndarray, np.ndarray]:
+    """Spectra (3, m, n//2+1) and squared norms (2, m) of db[idx]: gathered from db's cached
+    spectra, or computed from the m rows only (a memory-mapped atlas is touched there only)."""
+    if "spec" in db._cache:
+        return db._cache["spec"][:, idx], db._cache["norm2"][:, idx]
+    sub = db[np.asarray(idx)]
+    return sub._spectra()
+
+
 def _exact_sq(query: Descriptors, db: Descriptors, w: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Exact squared distances (float64 FFT) from the query to db[idx], reusing db's spectra."""
+    """Exact squared distances (float64 FFT) from the query to db[idx] (m,), over every offset."""
     n = db.n
     sq, nq = query._spectra()
-    sb, nb = db._spectra()
-    prod = np.conj(sq) * sb[:, idx]
+    sb, nb = _rows(db, idx)
+    prod = np.conj(sq) * sb
     corr = np.fft.irfft(np.stack([prod[0] + prod[1], prod[2]]), n, axis=-1)
-    d2 = np.maximum(nq + nb[:, idx] - 2.0 * corr.max(axis=-1), 0.0)
+    d2 = np.maximum(nq + nb - 2.0 * corr.max(axis=-1), 0.0)
     df = db.features[idx] - query.features[0]
     return (df * df) @ w[:6] + w[6] * d2[0] / n + w[7] * d2[1]
 

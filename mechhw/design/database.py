@@ -4,13 +4,17 @@ For every mechanism type the database stores a sparse but covering set of parame
 and the closed curves their marker traces, such that no two stored curves are closer than
 ``radius`` in the curve metric (Sec. 5). Exploration is the paper's recursive process, in
 batches: probe uniformly in a box around accepted samples (``box`` times each parameter's
-range), simulate all probes at once (closed-form trace of the type, checked against the
-solver in the tests), describe them in one call, and reject every probe closer than the
-radius to a stored curve or to an earlier accepted probe of the same batch (vectorized
-lower bounds, exact indicators only for the pairs the bounds cannot decide). Infeasible
-parameters (failed ``check``: lock-ups, dead points, unreachable loops) are counted and
-skipped. Half of every batch (and every batch when no accepted sample is left to expand) is
-drawn uniformly over the whole box: the paper gives no seeding rule, and with a cap of
+range), simulate all probes at once through the general path of every type
+(``types.ParamType.simulate``: the parameter matrix into the compiled closed-form plan, no
+Assembly per probe; the same for a built-in type and for a type defined in a file; the
+hand-written closed forms are only the tests' oracles), describe them in one call, and
+reject every probe closer than the radius to a stored curve or to an earlier accepted probe
+of the same batch (vectorized lower bounds, exact indicators only for the pairs the bounds
+cannot decide; the stored curves are found through a k-d tree of lower bounds plus a linear
+buffer of the newest, ``disk_index``). Infeasible parameters (lock-ups, unmet rows, broken design margins: dead
+points, swivels off their slot; ``ParamType.check_batch``) are counted and skipped. Half of
+every batch (and every batch when no accepted sample is left to expand) is drawn uniformly
+over the whole box: the paper gives no seeding rule, and with a cap of
 3000 curves the recursion alone would stay near its first seeds. After ``patience`` probes
 without a single acceptance the type is *saturated*.
 
@@ -37,8 +41,10 @@ from typing import Callable
 import numpy as np
 
 from mechhw.design import curves as cv
+from mechhw.design import disk_index
 from mechhw.design import mechanisms as mech
-from mechhw.design.placement import Similarity, align
+from mechhw.design import types as ty
+from mechhw.design.placement import Similarity, align_batch
 from mechhw.errors import MechhwError
 
 __all__ = [
@@ -52,6 +58,7 @@ __all__ = [
     "close_pairs",
     "explore",
     "query",
+    "resolve_types",
     "swept_points",
 ]
 
@@ -63,6 +70,11 @@ DEFAULT_BOX = 0.08  # probe box half-width, fraction of each parameter's range
 PROBES_PER_SAMPLE = 6
 BATCH = 384  # probes per batch
 GLOBAL_FRACTION = 0.5  # of every batch drawn uniformly over the whole box
+#: (rad, mm) by which the exploration tightens the design margins: it checks them at its
+#: N_TRACE phases only, and a transmission angle or a swivel distance can dip that much
+#: between two of them; so a stored probe also passes the check at CHECK_STEPS phases
+#: that synthesis and the builders apply.
+CHECK_ALLOWANCE = (np.radians(0.5), 0.25)
 _PAIR_CHUNK = 20000  # pairs per exact indicator evaluation (memory bound)
 SHIPPED = "motion_db.npz"  # in mechhw/data
 
@@ -137,6 +149,8 @@ class TypeSamples:
     rejected: int = 0  # too close to a stored curve
     seconds: float = 0.0
     saturated: bool = False
+    batches: int = 0  # probe batches run
+    peak_bytes: int = 0  # largest array of one rejection test (batch x buffer, or the tree's candidate pairs)
 
     @property
     def accepted(self) -> int:
@@ -149,48 +163,59 @@ class TypeSamples:
         return self.rejected / feas if feas else 0.0
 
 
-def _trace_curves(mt: mech.MechanismType, P: np.ndarray, n_trace: int):
-    """Closed-form traces (B, n, 2) mm and a (B,) mask of usable ones (finite, with extent)."""
-    t = np.arange(n_trace) / n_trace
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = mt.trace_batch(P, t)[..., :2]
-    ok = np.isfinite(c).all(axis=(1, 2))
+def _trace_curves(typ: ty.ParamType, P: np.ndarray, n_trace: int):
+    """Marker curves (B, n, 2) mm at phases k/n of rows P (B, k) through the type's general
+    path, and a (B,) mask of the usable ones: within bounds, assembled at every phase with
+    every design margin kept (``ParamType.simulate(check=True)``, tightened by
+    CHECK_ALLOWANCE), and with extent."""
+    r = typ.simulate(P, n_trace, check=True, allowance=CHECK_ALLOWANCE)
+    c = r.marker(typ.marker)[..., :2]
+    ok = r.ok.copy()
     ext = np.where(ok, np.ptp(np.where(ok[:, None, None], c, 0.0), axis=1).max(axis=1), 0.0)
     ok &= ext > 1e-3  # mm: a marker that stands still traces no curve
     return c, ok
 
 
-def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADIUS, metric=None,
+def explore(type_name, max_curves: int | None = 3000, radius: float = DEFAULT_RADIUS, metric=None,
             seed: int = 0, box: float = DEFAULT_BOX, probes_per_sample: int = PROBES_PER_SAMPLE,
             batch: int = BATCH, global_fraction: float = GLOBAL_FRACTION, max_probes: int | None = None, patience: int | None = None,
             n_trace: int = N_TRACE, progress: Callable[[int], None] | None = None,
-            cancel: Callable[[], bool] | None = None, lower=None, upper=None, stream=()) -> TypeSamples:
+            cancel: Callable[[], bool] | None = None, lower=None, upper=None, stream=(),
+            index_buffer: int | None = disk_index.BUFFER) -> TypeSamples:
     """Poisson-disk sampling of one type's motions in metric space (Sec. 4.1).
 
-    Every batch holds ``probes_per_sample`` probes around each of the oldest unexpanded
-    accepted samples plus a ``global_fraction`` of uniform probes over the whole box: with a
+    ``type_name``: a built-in type's name, a registered file-defined type's name, or a
+    ``types.ParamType``. Every batch holds ``probes_per_sample`` probes around each of the
+    oldest unexpanded accepted samples plus a ``global_fraction`` of uniform probes over the whole box: with a
     cap on the count, a purely recursive process would only cover the neighbourhood of its
-    first seeds. Stops at ``max_curves`` accepted curves, at ``max_probes`` probes (default 60 per wanted
-    curve) or when ``patience`` probes in a row (default 8 batches) brought nothing new.
+    first seeds. Stops at ``max_curves`` accepted curves (None: no cap), at ``max_probes``
+    probes (default 60 per wanted curve; no limit without a cap) or when ``patience`` probes
+    in a row (default 8 batches) brought nothing new: the type is then saturated.
     ``progress(n)`` is called with the number of newly accepted curves after each batch;
     ``cancel() -> True`` ends the sampling after the current batch (what was accepted is kept).
     ``lower, upper (k,)``: explore only this part of the type's box (a shard, :func:`shard_box`);
     ``stream``: extra integers for the random stream (a shard's index), empty for the whole box.
+    ``index_buffer``: the rejection test keeps the stored curves in a k-d tree of lower bounds
+    plus a linear buffer of at most this many of the newest (``disk_index.DiskIndex``); None
+    tests every stored curve linearly. Either way the same probes are accepted.
     """
     from mechhw.design import metric as metric_mod
 
     t0 = time.perf_counter()
-    mt = mech.get(type_name)
+    mt = ty.get(type_name)
     w = (metric or metric_mod.default_metric()).weights
     rng = np.random.default_rng([seed] + [int(x) for x in stream] + [ord(ch) for ch in mt.name])  # per type
     lo = mt.lower if lower is None else np.asarray(lower, float)
     hi = mt.upper if upper is None else np.asarray(upper, float)
     span = hi - lo
-    max_probes = int(max_probes or 60 * max_curves)
+    if max_curves is None:
+        max_curves, max_probes = np.inf, max_probes or np.inf
+    max_probes = max_probes or 60 * max_curves
     patience = int(patience or 8 * batch)
-    anchor = mt.anchor(mt.default)[:2]
+    anchor = mt.anchor
+    batches = 0
     params, curves = [], []
-    stored: cv.Descriptors | None = None
+    stored = disk_index.DiskIndex(w, radius, index_buffer)
     frontier: list[int] = []  # accepted, not yet expanded (FIFO)
     head = 0
     probes = infeasible = rejected = 0
@@ -207,18 +232,19 @@ def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADI
             P = np.concatenate([local + rng.uniform(-box, box, local.shape) * span, P])
         P = np.clip(P, lo, hi)
         probes += len(P)
-        ok = mt.valid_batch(P)
-        c, traced = _trace_curves(mt, P[ok], n_trace)
-        idx = np.flatnonzero(ok)[traced]
+        batches += 1
+        c, traced = _trace_curves(mt, P, n_trace)
+        idx = np.flatnonzero(traced)
         infeasible += len(P) - len(idx)
         new = 0
         if len(idx):
             d = cv.describe(c[traced], anchor)
-            fresh = np.ones(len(idx), bool) if stored is None else ~close_pairs(d, stored, w, radius).any(axis=1)
+            phi = stored.coords(d)  # None for the linear test
+            fresh = ~stored.close_any(d, phi)
             cand = np.flatnonzero(fresh)
             keep = cand[_greedy_independent(close_pairs(d[cand], d[cand], w, radius))] if len(cand) else cand
             rejected += len(idx) - len(keep)
-            cut = max(0, len(keep) - (max_curves - len(params)))
+            cut = int(max(0, len(keep) - (max_curves - len(params))))
             if cut:  # beyond the cap: never decided, not counted as probes
                 keep = keep[:-cut]
                 probes -= cut
@@ -226,7 +252,7 @@ def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADI
                 frontier.extend(range(len(params), len(params) + len(keep)))
                 params.extend(P[idx[keep]])
                 curves.extend(c[traced][keep])
-                stored = d[keep] if stored is None else cv.Descriptors.concat([stored, d[keep]])
+                stored.add(d[keep], None if phi is None else phi[keep])
                 new = len(keep)
         since = 0 if new else since + len(P)
         if progress and new:
@@ -235,8 +261,9 @@ def explore(type_name: str, max_curves: int = 3000, radius: float = DEFAULT_RADI
             saturated = True
             break
     k = mt.nparams
+    peak = stored.peak_bytes
     return TypeSamples(mt.name, np.array(params).reshape(-1, k), np.array(curves).reshape(-1, n_trace, 2),
-                       probes, infeasible, rejected, time.perf_counter() - t0, saturated)
+                       probes, infeasible, rejected, time.perf_counter() - t0, saturated, batches, peak)
 
 
 # ----- the database ------------------------------------------------------------------------------
@@ -248,7 +275,9 @@ class MotionDatabase:
     longest parameter vector; curves (B, n, 2) mm in each mechanism's frame at phases k/n;
     anchors (B, 2) mm; descriptors: anchor-relative (the paper's metric); shape: the same
     curves described about their own centroid (for targets without a known anchor);
-    weights (8,) the metric the radius refers to.
+    weights (8,) the metric the radius refers to; definitions: the ``types.ParamType`` of
+    every type defined in a file, by name (registered on creation, so ``mechanisms.get``
+    knows them; the file stores their text, so a database is self-contained).
     """
 
     types: tuple
@@ -263,10 +292,16 @@ class MotionDatabase:
     stats: dict = dataclasses.field(default_factory=dict)  # per type: probes, infeasible, ...
     descriptors: cv.Descriptors | None = None
     shape: cv.Descriptors | None = None
+    definitions: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
+        self.definitions = {name: ty.register(t) for name, t in self.definitions.items()}
         if self.descriptors is None or self.shape is None:
             self._describe()
+
+    def param_type(self, name: str) -> ty.ParamType:
+        """The type ``name`` of this database as a ``types.ParamType`` (the general path)."""
+        return self.definitions[name] if name in self.definitions else ty.builtin(name)
 
     def _describe(self):
         if len(self.curves):
@@ -293,8 +328,13 @@ class MotionDatabase:
         return np.flatnonzero(np.isin(self.type_index, [self.types.index(t) for t in types]))
 
     @staticmethod
-    def from_samples(samples: list[TypeSamples], metric, radius: float, seed: int = 0) -> "MotionDatabase":
+    def from_samples(samples: list[TypeSamples], metric, radius: float, seed: int = 0,
+                     definitions: dict | None = None) -> "MotionDatabase":
+        """One database of the explored types; ``definitions`` the ParamTypes of the types
+        defined in files (by name)."""
         samples = [s for s in samples]
+        for t in (definitions or {}).values():
+            ty.register(t)
         kmax = max([mech.get(s.type).nparams for s in samples] + [1])
         params = np.full((sum(s.accepted for s in samples), kmax), np.nan)
         r = 0
@@ -306,28 +346,55 @@ class MotionDatabase:
         anchors = np.concatenate([np.broadcast_to(mech.get(s.type).anchor(mech.get(s.type).default)[:2],
                                                   (s.accepted, 2)) for s in samples]) if samples else np.zeros((0, 2))
         stats = {s.type: dict(probes=s.probes, infeasible=s.infeasible, rejected=s.rejected, accepted=s.accepted,
-                              seconds=s.seconds, saturated=s.saturated) for s in samples}
+                              seconds=s.seconds, saturated=s.saturated, batches=s.batches,
+                              peak_bytes=s.peak_bytes) for s in samples}
         return MotionDatabase(tuple(s.type for s in samples),
                               np.repeat(np.arange(len(samples)), [s.accepted for s in samples]),
                               params, curves, anchors, np.asarray(metric.weights, float), float(radius),
-                              int(getattr(metric, "version", 1)), seed, stats)
+                              int(getattr(metric, "version", 1)), seed, stats,
+                              definitions={s.type: definitions[s.type] for s in samples
+                                           if definitions and s.type in definitions})
 
 
 # ----- building (process pool over types) -----------------------------------------------------------
 def _explore_job(args):
     """Top-level (spawn-safe) worker: explore one type, report progress through a queue."""
-    type_name, kwargs, weights, queue = args
+    typ, kwargs, weights, queue = args
     from mechhw.design import metric as metric_mod
 
     m = metric_mod.Metric(np.asarray(weights))
-    cb = (lambda n: queue.put((type_name, n))) if queue is not None else None
-    return explore(type_name, metric=m, progress=cb, **kwargs)
+    name = typ if isinstance(typ, str) else typ.name
+    cb = (lambda n: queue.put((name, n))) if queue is not None else None
+    return explore(typ, metric=m, progress=cb, **kwargs)
+
+
+def resolve_types(types=None) -> list[ty.ParamType]:
+    """The ParamTypes of ``types`` (default the 8 ``mechanisms.DATABASE_TYPES``): built-in
+    names (or aliases), names of registered file-defined types, or ParamTypes (registered
+    here). KeyError names an unknown type; a name given twice is refused (ValueError)."""
+    out = []
+    for t in (types or mech.DATABASE_TYPES):
+        if isinstance(t, ty.ParamType):
+            out.append(ty.register(t) if t.source else t)
+        else:
+            mech.get(t)  # KeyError names the known ones
+            out.append(ty.get(mech.ALIASES.get(t, t)))
+    names = [t.name for t in out]
+    if len(set(names)) != len(names):
+        raise ValueError(f"a type given twice: {', '.join(sorted({n for n in names if names.count(n) > 1}))}")
+    return out
+
+
+def shipped_arg(typ: ty.ParamType):
+    """What a worker gets for a type: a built-in's name (rebuilt there), a file type itself."""
+    return typ if typ.source else typ.name
 
 
 def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0, radius: float = DEFAULT_RADIUS,
           metric=None, progress: Callable[[int, str], None] | None = None, cancel: Callable[[], bool] | None = None,
           **explore_kwargs) -> MotionDatabase:
-    """Explore every type (default the 8 ``mechanisms.DATABASE_TYPES``) into one database.
+    """Explore every type (default the 8 ``mechanisms.DATABASE_TYPES``; names or
+    ``types.ParamType`` s, :func:`resolve_types`) into one database.
 
     ``workers > 1`` explores the types in a spawn-context process pool; ``progress(n, type)``
     is called with the number of newly accepted curves of a type (of at most
@@ -338,10 +405,9 @@ def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0,
     """
     from mechhw.design import metric as metric_mod
 
-    types = list(types or mech.DATABASE_TYPES)
-    for t in types:
-        mech.get(t)  # KeyError names the known ones
-    types = [mech.ALIASES.get(t, t) for t in types]
+    typs = resolve_types(types)
+    types = [t.name for t in typs]
+    by_name = {t.name: t for t in typs}
     metric = metric or metric_mod.default_metric()
     kwargs = dict(max_curves=max_per_type, radius=radius, seed=seed, **explore_kwargs)
     results: dict[str, TypeSamples] = {}
@@ -349,7 +415,7 @@ def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0,
         for t in types:
             if cancel is not None and cancel():
                 break
-            results[t] = explore(t, metric=metric, progress=(lambda n, t=t: progress(n, t)) if progress else None,
+            results[t] = explore(by_name[t], metric=metric, progress=(lambda n, t=t: progress(n, t)) if progress else None,
                                  cancel=cancel, **kwargs)
     else:
         ctx = multiprocessing.get_context("spawn")
@@ -357,7 +423,7 @@ def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0,
         try:
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
                 q = mgr.Queue() if mgr else None
-                futs = {pool.submit(_explore_job, (t, kwargs, metric.weights, q)): t for t in types}
+                futs = {pool.submit(_explore_job, (shipped_arg(by_name[t]), kwargs, metric.weights, q)): t for t in types}
                 pending = set(futs)
                 while pending:
                     if cancel is not None and cancel():
@@ -375,7 +441,8 @@ def build(types=None, max_per_type: int = 3000, workers: int = 1, seed: int = 0,
         finally:
             if mgr:
                 mgr.shutdown()
-    return MotionDatabase.from_samples([results[t] for t in types if t in results], metric, radius, seed)
+    return MotionDatabase.from_samples([results[t] for t in types if t in results], metric, radius, seed,
+                                       {t.name: t for t in typs if t.source})
 
 
 # ----- mechanism extent (gear box test) ---------------------------------------------------------------
@@ -451,7 +518,8 @@ def query(db: MotionDatabase, target, k: int = 5, anchor=None, gearbox=None, met
     x = _check_target(target)
     w = np.asarray((metric.weights if metric is not None else db.weights), float)
     stored = db.descriptors if anchor is not None else db.shape
-    sel = np.arange(len(db)) if types is None else db.select([mech.ALIASES.get(t, t) for t in types])
+    names = None if types is None else sorted({mech.ALIASES.get(t, t) for t in types})
+    sel = np.arange(len(db)) if names is None else db.select(names)
     if not len(sel):
         return []
     sub = stored if types is None else stored[sel]
@@ -460,11 +528,13 @@ def query(db: MotionDatabase, target, k: int = 5, anchor=None, gearbox=None, met
     # or skipped (per_type)
     ranked = (k if gearbox is None else pool) if per_type is None else max(pool, 32 * k)
     cands = []
-    for rev in ((False, True) if both_directions else (False,)):
-        xt = x[::-1] if rev else x
-        q = cv.describe(xt, anchor if anchor is not None else xt.mean(0), n=stored.n)
-        key = ("desc" if anchor is not None else "shape", None if types is None else tuple(sel), w.tobytes())
-        idx, dist = atlas.nearest(q, sub, w, k=min(ranked, len(sub)), index=atlas.cached_index(db, key, sub, w))
+    dirs = (False, True) if both_directions else (False,)
+    xs = np.stack([x[::-1] if rev else x for rev in dirs])  # both traversals described in one call
+    qs = cv.describe(xs, np.asarray(anchor, float) if anchor is not None else xs.mean(1), n=stored.n)
+    key = ("desc" if anchor is not None else "shape", None if names is None else tuple(names), w.tobytes())
+    index = atlas.cached_index(db, key, sub, w)
+    for j, rev in enumerate(dirs):
+        idx, dist = atlas.nearest(qs[j], sub, w, k=min(ranked, len(sub)), index=index)
         cands += [(float(d), int(sel[i]), rev) for i, d in zip(idx, dist)]
     cands.sort()
     # candidates in metric order, at most per_type of a type; aligned (and, with a gear box,
@@ -480,12 +550,14 @@ def query(db: MotionDatabase, target, k: int = 5, anchor=None, gearbox=None, met
     matches: list[Match] = []
     chunk = k if gearbox is None else 2 * k
     for s in range(0, min(len(order), pool), chunk):
-        part = []
-        for d, i, rev in order[s:s + chunk]:
-            xt = x[::-1] if rev else x
-            al = align(db.curves[i], xt)
-            part.append(Match(db.type_of(i), db.params_of(i), i, d, al.similarity, al.offset, al.rms,
-                              al.aligned, rev))
+        items, als = order[s:s + chunk], {}
+        for rev in dirs:  # one batched alignment per traversal
+            js = [j for j, (_, _, r) in enumerate(items) if r == rev]
+            if js:
+                got = align_batch(db.curves[[items[j][1] for j in js]], x[::-1] if rev else x)
+                als.update(zip(js, got))
+        part = [Match(db.type_of(i), db.params_of(i), i, d, als[j].similarity, als[j].offset, als[j].rms,
+                      als[j].aligned, rev) for j, (d, i, rev) in enumerate(items)]
         matches += _fit_gearbox(part, gearbox) if gearbox is not None else part
         if len(matches) >= k:
             break

@@ -9,8 +9,10 @@ Two halves:
   the least total pin length ``sum |layer(a) - layer(b)|``, proven optimal by RC2 MaxSAT
   over a weighted CNF (``method="rc2"``), or by iterated SAT with a totalizer bound
   (``method="lsu"``, which can stop on a conflict budget and then says ``optimal=False``).
-  Layers are order-encoded: one variable per "layer(i) >= k", so "not equal", "not
-  between" and ``|la - lb|`` are all short clauses.
+  Layers are order-encoded (:mod:`mechhw.design.layer_cnf`): one variable per
+  "layer(i) >= k", so "not equal", "not between" and ``|la - lb|`` are all short
+  clauses; redundant parity clauses (a pin of length j has ends of equal layer parity
+  iff j is even) and hard units for pins whose ends must differ speed up the proof.
 - :func:`collision_sets` finds, from a solved trajectory, the pairs whose outlines ever
   overlap in the motion plane over the cycle and the components each pin passes through;
   :func:`layer_z` places the layers; :func:`planar_collisions` checks a layered design in
@@ -27,6 +29,7 @@ import time
 
 import numpy as np
 
+from mechhw.design.layer_cnf import Encoding  # the CNF; re-exported as layering.Encoding
 from mechhw.errors import LayeringInfeasible, require
 
 EXTRA = "sat"  # python-sat and shapely (the lead adds shapely to this extra)
@@ -148,85 +151,6 @@ def max_clique(n: int, edges: np.ndarray) -> list[int]:
     return best
 
 
-# ----- the order encoding ------------------------------------------------------------------------
-class Encoding:
-    """CNF of "a valid assignment with m layers" in the order encoding.
-
-    Variable 1 is the constant true. ``x[i, k]`` (n, m+1) holds the literal of
-    "layer(i) >= k": column 0 is true (1), column m false (-1). Pin lengths are order-encoded
-    too: ``e[q, j-1]`` (Q, m-1) is forced true when ``|layer(a_q) - layer(b_q)| >= j``, so the
-    least number of true ``e`` is the least total pin length; their negations are the unit
-    soft clauses. (Unit softs on the distance let a core-guided solver take each forced unit
-    of length at once; per-step "ends differ" softs were orders of magnitude slower.)
-    """
-
-    def __init__(self, inst: Instance, m: int):
-        n = inst.n
-        self.m = m
-        inner = (2 + np.arange(n * (m - 1))).reshape(n, m - 1) if m > 1 else np.zeros((n, 0), int)
-        self.x = np.concatenate([np.ones((n, 1), int), inner, -np.ones((n, 1), int)], 1)
-        self.top = 1 + n * (m - 1)
-        x = self.x
-        blocks = [np.array([[1]])]
-        if m > 2:  # layer >= k+1 implies layer >= k
-            blocks.append(np.stack([-x[:, 2:m], x[:, 1:m - 1]], -1).reshape(-1, 2))
-        k = np.arange(m)
-        e = inst.collide
-        if len(e):  # not both in layer k: ~(l_i >= k & l_i < k+1 & l_j >= k & l_j < k+1)
-            a, b = e[:, 0, None], e[:, 1, None]
-            blocks.append(np.stack([-x[a, k], x[a, k + 1], -x[b, k], x[b, k + 1]], -1).reshape(-1, 4))
-        t = inst.triples()
-        if len(t):  # d -> c below a and b; ~d -> c above a and b
-            d = self.top + 1 + np.arange(len(t))
-            self.top += len(t)
-            a, b, c = t[:, 0, None], t[:, 1, None], t[:, 2, None]
-            dd = np.broadcast_to(d[:, None], (len(t), m))
-            for cl in ([-dd, -x[c, k], x[a, k + 1]], [-dd, -x[c, k], x[b, k + 1]],
-                       [dd, -x[a, k], x[c, k + 1]], [dd, -x[b, k], x[c, k + 1]]):
-                blocks.append(np.stack(cl, -1).reshape(-1, 3))
-        Q = len(inst.pin_a)
-        self.e = (self.top + 1 + np.arange(Q * (m - 1))).reshape(Q, m - 1)
-        self.top += self.e.size
-        if self.e.size:
-            a, b = inst.pin_a[:, None], inst.pin_b[:, None]
-            for j in range(1, m):  # la >= k + j and lb <= k (or swapped) -> e_j
-                kk = np.arange(m - j)
-                ej = np.broadcast_to(self.e[:, j - 1, None], (Q, m - j))
-                blocks.append(np.stack([-x[a, kk + j], x[b, kk + 1], ej], -1).reshape(-1, 3))
-                blocks.append(np.stack([-x[b, kk + j], x[a, kk + 1], ej], -1).reshape(-1, 3))
-            if m > 2:
-                blocks.append(np.stack([-self.e[:, 1:], self.e[:, :-1]], -1).reshape(-1, 2))
-        self.clauses = blocks
-        self.soft = -self.e.ravel()
-
-    def break_reversal(self, i: int) -> None:
-        """Keep one of each mirrored pair of solutions (layer -> m-1-layer maps every
-        solution to one of equal cost): demand layer(i) <= (m-1) // 2."""
-        h = (self.m - 1) // 2 + 1
-        if h < self.m:
-            self.clauses.append(np.array([[-self.x[i, h]]]))
-
-    def hard(self) -> list[list[int]]:
-        """The hard clauses as lists of ints (python-sat's input)."""
-        out: list[list[int]] = []
-        for b in self.clauses:
-            out.extend(b.tolist())
-        return out
-
-    def decode(self, model) -> np.ndarray:
-        """Layers (n,) int from a model (list of signed ints, python-sat's form)."""
-        val = np.zeros(self.top + 1, bool)
-        mod = np.asarray(model, int)
-        mod = mod[np.abs(mod) <= self.top]
-        val[np.abs(mod)] = mod > 0
-        inner = self.x[:, 1:self.m]
-        return val[inner].sum(1).astype(int) if inner.size else np.zeros(len(self.x), int)
-
-    def layer_vars(self) -> np.ndarray:
-        """The variables (n*(m-1),) that determine the assignment (for blocking clauses)."""
-        return self.x[:, 1:self.m].ravel()
-
-
 # ----- solving -----------------------------------------------------------------------------------
 SAT_SOLVER = "cadical195"
 
@@ -234,6 +158,7 @@ SAT_SOLVER = "cadical195"
 def _encode(inst: Instance, m: int) -> Encoding:
     enc = Encoding(inst, m)
     edges = inst.differ_edges()
+    enc.harden_unit_lengths(edges)
     if inst.n:
         deg = np.bincount(edges.ravel(), minlength=inst.n) if len(edges) else np.zeros(inst.n, int)
         enc.break_reversal(int(np.argmax(deg)))
@@ -281,8 +206,8 @@ def min_pin_length_rc2(inst: Instance, m: int) -> tuple[np.ndarray, int]:
             raise LayeringInfeasible(inst.n, f"{m} layers")
         L = enc.decode(model)
         cost = pin_length(inst, L)
-        if cost != opt.cost:  # the encoding's own count must be the geometric one
-            raise AssertionError(f"RC2 cost {opt.cost} but the assignment's pin length is {cost}")
+        if cost != opt.cost + enc.offset:  # the encoding's own count must be the geometric one
+            raise AssertionError(f"RC2 cost {opt.cost} + {enc.offset} but the assignment's pin length is {cost}")
     return L, cost
 
 

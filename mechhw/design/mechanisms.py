@@ -87,6 +87,8 @@ class MechanismType:
     marker: str = "P"
     gear_ratio: float | None = None
     description: str = ""
+    anchor_xy: tuple = (0.0, 0.0)  # world xy mm of the input's axis (the built-in types: the origin)
+    definition: object = None  # the types.ParamType of a type defined in a file, None for a built-in
 
     @property
     def nparams(self) -> int:
@@ -161,7 +163,7 @@ class MechanismType:
     def anchor(self, p) -> np.ndarray:
         """World position (3,) of the input crank / driving gear axis."""
         self._p(p)
-        return np.zeros(3)
+        return np.array([self.anchor_xy[0], self.anchor_xy[1], 0.0])
 
     def trace(self, p, t) -> np.ndarray:
         """Closed-form marker path ``(n, 3)`` mm at phases ``t (n,)`` rev (no validity check)."""
@@ -246,10 +248,31 @@ DATABASE_TYPES: tuple[str, ...] = tuple(n for n in TYPES if n.startswith("geared
 ALIASES = {"geared_fivebar": "geared_fivebar_r-1", "geared_slider": "geared_slider_r-1"}
 
 
+_FILE_TYPES: dict[str, MechanismType] = {}  # MechanismType fronts of the registered file-defined types
+
+
 def get(name: str) -> MechanismType:
-    """The mechanism type called ``name`` (or an alias); KeyError lists the known ones."""
+    """The mechanism type called ``name`` (or an alias), built in or defined in a file and
+    registered (``types.register``: loading a database that holds it does); KeyError lists
+    the known ones."""
     name = ALIASES.get(name, name)
-    try:
+    if name in TYPES:
         return TYPES[name]
-    except KeyError:
-        raise KeyError(f"unknown mechanism type {name!r}; known: {', '.join(TYPES)}") from None
+    from mechhw.design import types as ty
+
+    if name in ty._REGISTERED:
+        if name not in _FILE_TYPES:
+            _FILE_TYPES[name] = from_param_type(ty._REGISTERED[name])
+        return _FILE_TYPES[name]
+    known = list(TYPES) + list(ty._REGISTERED)
+    raise KeyError(f"unknown mechanism type {name!r}; known: {', '.join(known)}")
+
+
+def from_param_type(typ) -> MechanismType:
+    """A MechanismType front of a file-defined ``types.ParamType``: its builder, check and
+    traces are the general path's (plan and parameter matrix), there is no closed form."""
+    return MechanismType(
+        typ.name, typ.param_names, typ.lower.copy(), typ.upper.copy(), typ.default.copy(),
+        {q.name: q.doc for q in typ.parameters}, build_fn=typ.build, check_batch_fn=typ.check_batch,
+        trace_batch_fn=typ.trace_batch, marker=typ.marker, description=typ.description,
+        anchor_xy=(float(typ.anchor[0]), float(typ.anchor[1])), definition=typ)

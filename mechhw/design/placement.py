@@ -154,3 +154,38 @@ def align(source, target, n_samples: int | None = None) -> Alignment:
     fitted = sim.apply(np.roll(a, -offset, axis=0))  # paired with b point by point
     rms = float(np.sqrt(((fitted - b) ** 2).sum(axis=1).mean()))
     return Alignment(sim, offset, sim.apply(src), rms)
+
+
+def align_batch(sources, target, n_samples: int | None = None) -> list[Alignment]:
+    """:func:`align` of several sources onto one target, in one pass of batched array calls.
+
+    sources : (B, n, 2) closed curves sharing n; target : (m, 2). The same Procrustes over
+    every cyclic offset as :func:`align` (N = n_samples, default max(n, m), points); the
+    target is resampled once. Returns B Alignments, in the order of the sources.
+    """
+    src, tgt = np.asarray(sources, float), np.asarray(target, float)
+    if src.ndim != 3 or src.shape[2] != 2 or tgt.ndim != 2 or tgt.shape[1] != 2:
+        raise ValueError(f"align_batch needs (B, n, 2) sources and an (m, 2) target, got {src.shape} and {tgt.shape}")
+    if not len(src):
+        return []
+    N = int(n_samples or max(src.shape[1], len(tgt)))
+    a, b = resample(src, N), resample(tgt, N)  # (B, N, 2), (N, 2)
+    ma, mb = a.mean(1), b.mean(0)
+    za = (a[..., 0] - ma[:, None, 0]) + 1j * (a[..., 1] - ma[:, None, 1])  # (B, N)
+    zb = (b[:, 0] - mb[0]) + 1j * (b[:, 1] - mb[1])
+    z = np.conj(np.fft.ifft(np.fft.fft(za, axis=1) * np.conj(np.fft.fft(zb)), axis=1))  # (B, N)
+    offset = np.argmax(np.abs(z), axis=1)
+    naa = (np.abs(za) ** 2).sum(1)
+    if not (naa > 0).all():
+        raise DegenerateCurve(np.flatnonzero(~(naa > 0)), "source curve has no extent")
+    zbest = z[np.arange(len(z)), offset]
+    scale, phi = np.abs(zbest) / naa, np.angle(zbest)
+    c, s = np.cos(phi), np.sin(phi)
+    R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], 1)  # (B, 2, 2)
+    t = mb - scale[:, None] * np.einsum("bij,bj->bi", R, ma)
+    rolled = a[np.arange(len(a))[:, None], (np.arange(N)[None] + offset[:, None]) % N]  # (B, N, 2)
+    fitted = scale[:, None, None] * np.einsum("bnj,bij->bni", rolled, R) + t[:, None]
+    rms = np.sqrt(((fitted - b) ** 2).sum(-1).mean(1))
+    placed = scale[:, None, None] * np.einsum("bnj,bij->bni", src, R) + t[:, None]
+    return [Alignment(Similarity(float(scale[i]), R[i], t[i].copy()), int(offset[i]), placed[i], float(rms[i]))
+            for i in range(len(src))]

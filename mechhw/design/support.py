@@ -12,6 +12,12 @@ proposed automatically (greedy cover of the shafts) or given as a list of slices
 Occupancy is kept per component as a 2-D footprint (n, nx, ny) and a z-index range
 (n, 2), which makes a column query a small numpy reduction. shapely is imported on first
 use (extra ``sat``).
+
+A layer stack (``stack_grid``) indexes z by zones rather than mm, four per layer: the wall
+slot below layer k (zone 4k), the heads under it (4k+1), the layer (4k+2), the caps over it
+(4k+3), and the slot above the top (4m). A wall may go in any slot, between layers too
+(``slot_reach``, ``plan_slots``); the moving pins are occupants like the parts, so a wall is
+the slot's free area and the pins crossing it pass through holes along their paths.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ class Grid:
     shape: tuple[int, int, int]
     footprint: np.ndarray
     zr: np.ndarray
+    geoms: object = None  # (n,) shapely geometries: when given, a shaft meets an occupant by exact distance
 
     def occupied(self) -> np.ndarray:
         """(nx, ny, nz) bool: voxels any component sweeps (memory nx*ny*nz)."""
@@ -67,6 +74,8 @@ class SupportPlan:
     supported: dict  # shaft name -> list of wall slices it reaches
     unsupported: list[str]
     reach: dict  # shaft name -> sorted slice indices it could reach
+    why: dict = dataclasses.field(default_factory=dict)  # unsupported shaft name -> reason
+    exact: bool = True  # the walls are a proven smallest cover (plan_slots), or were given
 
 
 def voxelize(swept, zlo: np.ndarray, zhi: np.ndarray, h: float = 1.0, margin: int = 1,
@@ -75,6 +84,18 @@ def voxelize(swept, zlo: np.ndarray, zhi: np.ndarray, h: float = 1.0, margin: in
     zlo, zhi (n,) mm. ``margin`` free voxels are added on every side (so the slices just
     behind and in front of the mechanism are always free); ``extra_xy`` (k, 2) points
     the box must also contain (the shafts)."""
+    origin, (nx, ny), fp = footprints(swept, h, margin, extra_xy)
+    z0, z1 = float(np.min(zlo)), float(np.max(zhi))
+    origin = np.array([origin[0], origin[1], z0 - margin * h])
+    nz = int(np.ceil((z1 - z0) / h - 1e-9)) + 2 * margin
+    k0 = np.floor((np.asarray(zlo) - origin[2]) / h + 1e-9).astype(int)
+    k1 = np.ceil((np.asarray(zhi) - origin[2]) / h - 1e-9).astype(int)
+    return Grid(origin, h, (nx, ny, nz), fp, np.stack([k0, k1], 1))
+
+
+def footprints(swept, h: float = 1.0, margin: int = 1, extra_xy: np.ndarray | None = None):
+    """The xy raster of ``voxelize``: (origin (2,) mm, (nx, ny), footprint (n, nx, ny) bool), a
+    voxel marked where its square touches the geometry (its centre within h/sqrt2)."""
     shapely = require("shapely", EXTRA)
     geoms = np.asarray(swept, dtype=object)
     b = shapely.bounds(geoms)
@@ -82,19 +103,22 @@ def voxelize(swept, zlo: np.ndarray, zhi: np.ndarray, h: float = 1.0, margin: in
     hi = np.nanmax(b[:, 2:], 0) if len(b) else np.zeros(2)
     if extra_xy is not None and len(extra_xy):
         lo, hi = np.minimum(lo, np.min(extra_xy, 0)), np.maximum(hi, np.max(extra_xy, 0))
-    z0, z1 = float(np.min(zlo)), float(np.max(zhi))
-    origin = np.array([lo[0], lo[1], z0]) - margin * h
+    origin = np.asarray(lo, float) - margin * h
     nx, ny = (np.ceil((hi - lo) / h).astype(int) + 2 * margin).tolist()
-    nz = int(np.ceil((z1 - z0) / h - 1e-9)) + 2 * margin
     cx = origin[0] + (np.arange(nx) + 0.5) * h
     cy = origin[1] + (np.arange(ny) + 0.5) * h
-    X, Y = np.meshgrid(cx, cy, indexing="ij")
     grown = shapely.buffer(geoms, h / np.sqrt(2), quad_segs=4)  # touches the square -> centre within h/sqrt2
-    fp = np.stack([shapely.intersects_xy(g, X, Y) for g in grown]) \
-        if len(geoms) else np.zeros((0, nx, ny), bool)
-    k0 = np.floor((np.asarray(zlo) - origin[2]) / h + 1e-9).astype(int)
-    k1 = np.ceil((np.asarray(zhi) - origin[2]) / h - 1e-9).astype(int)
-    return Grid(origin, h, (nx, ny, nz), fp, np.stack([k0, k1], 1))
+    shapely.prepare(grown)
+    fp = np.zeros((len(geoms), nx, ny), bool)
+    gb = shapely.bounds(grown)
+    i0 = np.clip(np.floor((gb[:, 0] - origin[0]) / h).astype(int), 0, nx)  # each geometry tests its own box
+    i1 = np.clip(np.ceil((gb[:, 2] - origin[0]) / h).astype(int) + 1, 0, nx)
+    j0 = np.clip(np.floor((gb[:, 1] - origin[1]) / h).astype(int), 0, ny)
+    j1 = np.clip(np.ceil((gb[:, 3] - origin[1]) / h).astype(int) + 1, 0, ny)
+    for k, g in enumerate(grown):
+        X, Y = np.meshgrid(cx[i0[k]:i1[k]], cy[j0[k]:j1[k]], indexing="ij")
+        fp[k, i0[k]:i1[k], j0[k]:j1[k]] = shapely.intersects_xy(g, X, Y)
+    return origin, (nx, ny), fp
 
 
 def shaft_columns(grid: Grid, shaft: Shaft) -> np.ndarray:
@@ -107,20 +131,33 @@ def shaft_columns(grid: Grid, shaft: Shaft) -> np.ndarray:
     return dx[:, None] ** 2 + dy[None, :] ** 2 <= shaft.radius ** 2
 
 
-def reachable(grid: Grid, shaft: Shaft) -> np.ndarray:
-    """Slice indices (k,) the shaft can reach through free voxels, above or below its
-    components; none when another component sweeps across it between them."""
+def _column(grid: Grid, shaft: Shaft):
+    """(cover (n, nz) bool: occupant i is over the shaft's column in slice/zone z, bottom and
+    top (half-open) of the shaft's own components' range, the column (nx, ny))."""
     nz = grid.shape[2]
     cols = shaft_columns(grid, shaft)
     carried = np.zeros(len(grid.zr), bool)
     carried[list(shaft.carried)] = True
     bot = int(grid.zr[carried, 0].min()) if carried.any() else nz // 2
     top = int(grid.zr[carried, 1].max()) if carried.any() else nz // 2
-    hit = (grid.footprint & cols[None]).any((1, 2)) & ~carried  # (n,) others over the shaft
+    if grid.geoms is not None:
+        shapely = require("shapely", EXTRA)
+        hit = shapely.distance(grid.geoms, shapely.points(shaft.xy)) < shaft.radius
+    else:
+        hit = (grid.footprint & cols[None]).any((1, 2))
+    hit &= ~carried  # (n,) others over the shaft
     iz = np.arange(nz)
-    blocked = np.zeros(nz, bool)
-    for k0, k1 in grid.zr[hit]:
-        blocked[k0:k1] = True
+    cover = hit[:, None] & (iz[None] >= grid.zr[:, :1]) & (iz[None] < grid.zr[:, 1:])
+    return cover, bot, top, cols
+
+
+def reachable(grid: Grid, shaft: Shaft) -> np.ndarray:
+    """Slice indices (k,) the shaft can reach through free voxels, above or below its
+    components; none when another component sweeps across it between them."""
+    nz = grid.shape[2]
+    cover, bot, top, _ = _column(grid, shaft)
+    iz = np.arange(nz)
+    blocked = cover.any(0)
     if blocked[bot:top].any():
         return np.zeros(0, int)
     up = iz >= top
@@ -202,3 +239,163 @@ def design_supports(col, traj, outlines, z: np.ndarray, thickness: np.ndarray, h
     extra = np.array([s.xy for s in shafts]).reshape(-1, 2)
     grid = voxelize(swept, zlo, zhi, h, extra_xy=extra)
     return grid, plan(grid, shafts, walls)
+
+
+# ----- walls in a layer stack (z index = zone: see the module doc) ------------------------------
+def stack_grid(parts, part_layer, pins=(), pin_span=(), m: int | None = None, h: float = 1.0,
+               extra_xy: np.ndarray | None = None, margin: int = 2) -> Grid:
+    """Zone grid of a layer stack. ``parts`` swept areas (n shapely geometries, world xy mm)
+    on layers ``part_layer`` (n,) int; ``pins`` the swept areas (p,) of the moving pins (the
+    disc of their heads over the cycle) joining layers ``pin_span`` (p, 2) int. A pin occupies
+    its heads' zone under its lower layer through its caps' zone over its upper one, so the
+    slots it crosses. ``m`` layers (default: the highest part layer + 1): 4m + 1 zones.
+    Occupants 0..n-1 are the parts, n..n+p-1 the pins. ``margin`` free voxels on every side.
+    Whether an occupant is over a shaft is decided on the geometries (exact distance); the
+    voxels decide which free regions reach the rim."""
+    geoms = list(parts) + list(pins)
+    origin, (nx, ny), fp = footprints(geoms, h, margin, extra_xy)
+    L = np.asarray(part_layer, int).reshape(-1)
+    m = int(L.max(initial=0)) + 1 if m is None else int(m)
+    span = np.sort(np.asarray(pin_span, int).reshape(-1, 2), 1)
+    if len(L) and (L.min() < 0 or L.max() >= m) or len(span) and (span.min() < 0 or span.max() >= m):
+        raise ValueError(f"layers must lie in 0..{m - 1}")
+    zr = np.concatenate([np.stack([4 * L + 2, 4 * L + 3], 1), np.stack([4 * span[:, 0] + 1, 4 * span[:, 1] + 4], 1)])
+    return Grid(np.array([origin[0], origin[1], 0.0]), h, (nx, ny, 4 * m + 1), fp, zr.reshape(-1, 2).astype(int),
+                np.asarray(geoms, dtype=object))
+
+
+def rim_free(grid: Grid) -> np.ndarray:
+    """(m + 1, nx, ny) bool: per wall slot of a zone grid, the free voxels joined (4-connected)
+    to the grid's rim: where a wall can stand and still reach out of the mechanism (a region a
+    pin's path encloses is not)."""
+    from scipy import ndimage
+
+    nx, ny, nz = grid.shape
+    out = np.zeros(((nz - 1) // 4 + 1, nx, ny), bool)
+    for s in range(len(out)):
+        over = (grid.zr[:, 0] <= 4 * s) & (grid.zr[:, 1] > 4 * s)
+        free = ~grid.footprint[over].any(0)
+        lab, _ = ndimage.label(free)
+        rim = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+        out[s] = np.isin(lab, rim[rim > 0])
+    return out
+
+
+def slot_reach(grid: Grid, shaft: Shaft, rim: np.ndarray | None = None) -> np.ndarray:
+    """Wall slots (k,) of a zone grid that can hold the shaft: slots it reaches through free
+    voxels above or below its parts, and (when nothing crosses it between its parts) the slots
+    between them; in each, the voxel at its axis must be free and joined to the rim (``rim_free``)."""
+    rim = rim_free(grid) if rim is None else rim
+    cover, bot, top, _ = _column(grid, shaft)
+    blocked = cover.any(0)
+    if blocked[bot:top].any():
+        return np.zeros(0, int)
+    iz = np.arange(grid.shape[2])
+    zones = np.union1d(reachable(grid, shaft), iz[bot:top])
+    slots = zones[zones % 4 == 0] // 4
+    i, j = _axis_voxel(grid, shaft)
+    return np.array([k for k in slots if rim[k][i, j]], int)
+
+
+def _axis_voxel(grid: Grid, shaft: Shaft) -> tuple[int, int]:
+    """Indices of the voxel column holding the shaft's axis."""
+    i, j = np.floor((np.asarray(shaft.xy, float) - grid.origin[:2]) / grid.h).astype(int)
+    return int(np.clip(i, 0, grid.shape[0] - 1)), int(np.clip(j, 0, grid.shape[1] - 1))
+
+
+def smallest_cover(R: np.ndarray, cost: np.ndarray | None = None, limit: int = 200_000) -> tuple[list[int], bool]:
+    """Fewest columns of R (S, K) bool whose rows' union holds every coverable row (rows
+    with no True are left out). Ties: the lowest total ``cost`` (K,), then the most True
+    entries covered (shafts held at two walls), then the lowest columns. Exact by enumeration
+    of column subsets by size; past ``limit`` subsets, the greedy cover. Returns (sorted
+    columns, exact)."""
+    import itertools
+    import math
+
+    R = np.asarray(R, bool)
+    cost = np.zeros(R.shape[1]) if cost is None else np.asarray(cost, float)
+    need = R.any(1)
+    if not need.any():
+        return [], True
+    cand = [k for k in range(R.shape[1]) if R[need, k].any()]
+    n_sub = 0
+    for size in range(1, len(cand) + 1):
+        n_sub += math.comb(len(cand), size)
+        if n_sub > limit:
+            break
+        combos = np.array(list(itertools.combinations(cand, size)), int)  # (C, size)
+        held = R[need][:, combos]  # (S', C, size)
+        ok = held.any(2).all(0)
+        if ok.any():
+            c = combos[ok]
+            order = np.lexsort(tuple(c[:, ::-1].T) + (-R[:, c].sum((0, 2)), cost[c].sum(1)))
+            return sorted(c[order[0]].tolist()), True
+    chosen, left = [], need.copy()
+    while left.any():
+        gain = R[left].sum(0) - 1e-6 * cost
+        k = int(np.argmax(gain))
+        chosen.append(k)
+        left &= ~R[:, k]
+    return sorted(chosen), False
+
+
+def plan_slots(grid: Grid, shafts: list[Shaft], walls: list[int] | None = None, cost: np.ndarray | None = None,
+               names: list[str] | None = None) -> SupportPlan:
+    """Walls in the slots of a zone grid (``stack_grid``) and the shafts they hold.
+
+    ``walls`` None: the smallest set of slots that holds every shaft any slot can hold
+    (``smallest_cover`` with ``cost`` (m + 1,) per slot); else exactly the given slots.
+    ``names`` (occupants,) name the parts and pins that block an unsupported shaft in ``why``.
+    ``wall_z`` is left empty: the heights come with the stack the walls are inserted in."""
+    m1 = (grid.shape[2] - 1) // 4 + 1
+    rim = rim_free(grid)
+    reach = {s.name: slot_reach(grid, s, rim) for s in shafts}
+    R = np.zeros((len(shafts), m1), bool)
+    for i, s in enumerate(shafts):
+        R[i, reach[s.name]] = True
+    exact = True
+    if walls is None:
+        walls, exact = smallest_cover(R, cost)
+    else:
+        walls = sorted({int(k) for k in walls})
+        for k in walls:
+            if not 0 <= k < m1:
+                raise ValueError(f"wall slot {k} outside the stack (0..{m1 - 1})")
+    supported, unsupported, why = {}, [], {}
+    for i, s in enumerate(shafts):
+        on = [k for k in walls if R[i, k]]
+        if on:
+            supported[s.name] = on
+        else:
+            unsupported.append(s.name)
+            why[s.name] = _why(grid, s, reach[s.name], walls, rim, names)
+    return SupportPlan(walls, [], supported, unsupported, {k: v.tolist() for k, v in reach.items()}, why, exact)
+
+
+def _why(grid: Grid, shaft: Shaft, reach, walls, rim, names) -> str:
+    """Why no chosen slot holds the shaft, naming what is in the way."""
+    names = names or [f"#{i}" for i in range(len(grid.zr))]
+    cover, bot, top, _ = _column(grid, shaft)
+
+    def who(z0, z1):
+        hit = np.flatnonzero(cover[:, z0:z1].any(1))
+        return ", ".join(f"'{names[i]}'" for i in hit[:3]) + (" ..." if len(hit) > 3 else "")
+
+    if cover[:, bot:top].any():
+        return f"{who(bot, top)} sweep(s) across it between its own parts"
+    if len(reach):
+        return f"it can be held only in slot(s) {list(map(int, reach))}, where no wall was chosen"
+    blocked = cover.any(0)
+    z = np.flatnonzero(blocked)
+    below, above = z[z < bot], z[z >= top]
+    parts = []
+    if len(below):
+        parts.append(f"below, {who(below.max(), below.max() + 1)}")
+    if len(above):
+        parts.append(f"above, {who(above.min(), above.min() + 1)}")
+    i, j = _axis_voxel(grid, shaft)
+    between = range(below.max(initial=-1) + 1, above.min(initial=grid.shape[2]))  # zones the shaft reaches
+    enclosed = [k for k in range(len(rim)) if 4 * k in between and not rim[k][i, j]]
+    if enclosed:
+        parts.append(f"in slot(s) {enclosed} a pin's path encloses it")
+    return "; ".join(parts) + ": no slot can hold it"

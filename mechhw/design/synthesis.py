@@ -448,7 +448,7 @@ class SynthesisResult:
         r = c.result
         p, sim, shift = (c.match.params, c.match.similarity, 0.0) if r is None else (r.params, r.similarity,
                                                                                      r.phase_shift)
-        asm = mt.build(p)
+        asm = mt.build_fn(p)  # checked by the optimizer's feasibility test (the type's general check)
         if real_gears and mt.gear_ratio is not None:
             try:
                 asm = with_teeth(c.type, p, None if module is None else module / sim.scale).assembly
@@ -458,20 +458,23 @@ class SynthesisResult:
 
 
 def type_problem(type_name: str):
-    """(build, feasible, lower, upper) for a library type: the unchecked builder (the
-    sensitivities perturb parameters by 1e-6 relative, which must not trip the margins) and
-    the type's check as the feasibility test."""
+    """(build, feasible, lower, upper) for a built-in or registered file-defined type: the
+    unchecked builder (the sensitivities perturb parameters by 1e-6 relative, which must not
+    trip the margins) and the type's check as the feasibility test: a built-in type's
+    hand-written one (it is faster, and every curve the database stores passes it: the
+    exploration's margins are tightened by ``database.CHECK_ALLOWANCE``), the general
+    check (``types.ParamType.check``, 720 phases) for a type defined in a file."""
     mt = mech.get(type_name)
     return mt.build_fn, mt.check, mt.lower, mt.upper
 
 
 def param_type(type_name: str):
-    """The library type as a ``types.ParamType`` (the fast path of :func:`optimize`), or None
-    for a type with a closed form only."""
+    """The type as a ``types.ParamType`` (the general path of :func:`optimize`: built in or
+    registered from a file), or None for a type with a closed form only."""
     from mechhw.design import types as ty
 
     try:
-        return ty.builtin(type_name)
+        return ty.get(mech.ALIASES.get(type_name, type_name))
     except KeyError:
         return None
 

@@ -19,16 +19,28 @@ with numpy, the drawn pose is assembled by the closed-form plan at the drawn dri
 on the template's branch, and the batch is solved over the cycle: no Assembly per member.
 The plan must reach every component (planar, closed-form topology). Masses, centres of
 mass and inertias are the template's for every member.
+
+Design margins (``check``), read off the plan's steps for any type, at the simulated
+phases: every RRR dyad keeps its transmission angle (between its two links at their
+common joint) at least ``min_transmission`` from 0 and pi, every RRP step (a point on a
+line) keeps its link at least that far from perpendicular to the line, and every link
+sliding through a swivel (RPR) keeps the swivel at least ``min_slot`` mm from its pin and
+``slot_end`` mm inside the link's last point on the line. These are the rules the
+built-in types' hand-written checks apply (``mechanism_library``), now for every type.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
+import hashlib
 
 import numpy as np
 
-from mechhw.design.assembly import Assembly
+from mechhw.design.assembly import Assembly, Fixed, Phase
+from mechhw.design.mechanism_library import (CHECK_STEPS, JANSEN_MIN_TRANSMISSION, MIN_SLOT_DISTANCE, MIN_TRANSMISSION,
+                                             SLOT_END)
 from mechhw.design.model import Model, Params, compile_assembly
 from mechhw.design.plan import PlanRunner, build_plan
 from mechhw.design.solver import cycle_phases
@@ -61,7 +73,8 @@ class TypeResult:
 
     ``markers (B, T, M, 3)`` mm, ``states (B, T, N, 3)`` planar (x, y, alpha) mm and rad (a
     type is planar: z and the tilts stay as drawn), ``ok (B,)`` bool,
-    ``phases (T,)`` revolutions; ``failures``: per member None or the reason.
+    ``phases (T,)`` revolutions; ``failures``: per member None or the reason (with
+    ``check``: a design margin too).
     """
 
     model: Model
@@ -84,8 +97,11 @@ class ParamType:
     """A mechanism type defined by a drawn assembly and its varying parameters."""
 
     def __init__(self, name: str, assembly: Assembly, parameters: list[Parameter], marker: str | None = None,
-                 description: str = ""):
+                 description: str = "", min_transmission: float = MIN_TRANSMISSION, min_slot: float = MIN_SLOT_DISTANCE,
+                 slot_end: float = SLOT_END, source: str = ""):
         self.name, self.assembly, self.description = name, assembly, description
+        self.min_transmission, self.min_slot, self.slot_end = float(min_transmission), float(min_slot), float(slot_end)
+        self.source = source  # the type file's text for a file-defined type ("" for a built-in)
         self.parameters = tuple(parameters)
         self.model = compile_assembly(assembly)
         m = self.model
@@ -108,6 +124,31 @@ class ParamType:
         self._local, self._order = self._template_points()
         self._shafts = self._find_shafts()
         self.default = self._measure()
+        self._margin_steps = [(st.kind, st.comps, st.args) for st in self.plan.steps
+                              if st.kind in ("dyad", "rrp", "rpr")]
+        self.anchor = self._find_anchor()
+
+    @property
+    def digest(self) -> str:
+        """sha256 (hex) of the type file's text ("" for a built-in type)."""
+        return hashlib.sha256(self.source.encode()).hexdigest() if self.source else ""
+
+    def _find_anchor(self) -> np.ndarray:
+        """World xy (2,) mm of the input's axis in the drawing: the shaft of a driven gear, or
+        the fixed point the driven component is pinned to (the metric's anchor)."""
+        m = self.model
+        c = int(m.drv_comp[0]) if len(m.drv_comp) else -1
+        for i, fc in enumerate(m.fx_comp):
+            if int(fc) == c and m.fx_free_phase[i]:
+                return m.params.fx_state[0, i, :2].copy()
+        fixed = {int(fc) for i, fc in enumerate(m.fx_comp) if not m.fx_free_phase[i]}
+        S0 = m.params.state0[0]
+        for a, b in zip(m.pin_a, m.pin_b):
+            for x, y in ((a, b), (b, a)):
+                if m.point_comp[x] == c and int(m.point_comp[y]) in fixed:
+                    k = int(m.point_comp[y])
+                    return S0[k, :2] + _rot2(m.params.points[0, y, :2], S0[k, 5])
+        return np.zeros(2)
 
     @property
     def nparams(self) -> int:
@@ -249,6 +290,10 @@ class ParamType:
 
     def params(self, P) -> tuple[Params, np.ndarray]:
         """Compiled parameters (batch B) of rows P (B, k), and (B,) bool: drawn pose assembles."""
+        return self._params(P)[:2]
+
+    def _params(self, P):
+        """``params`` and the local points (``points``) they were made from."""
         P = np.atleast_2d(np.asarray(P, float))
         if P.ndim != 2 or P.shape[1] != self.nparams:
             raise ValueError(f"{self.name}: want parameters of shape (B, {self.nparams}) in the order "
@@ -267,16 +312,20 @@ class ParamType:
         th = p.state0[:, m.drv_comp, 5][:, None]  # the drawn driver angles
         r = self.runner.run(p, th, np.repeat(self.signs, B, axis=0), spatial=True)
         p.state0 = r.states[:, 0]
-        return p, ~r.bad[:, 0] & np.all(np.isfinite(p.state0), axis=(1, 2))
+        return p, ~r.bad[:, 0] & np.all(np.isfinite(p.state0), axis=(1, 2)), pts
 
-    def simulate(self, P, steps: int = 100) -> TypeResult:
+    def simulate(self, P, steps: int = 100, check: bool = False, allowance=(0.0, 0.0)) -> TypeResult:
         """Every row of P (B, k) over ``steps`` phases k/steps; failed members are NaN.
 
         Runs the model's closed-form plan (the same compiled program ``solver.solve`` runs
         for planar models) from the drawn pose over the cycle, with every constraint row
-        checked to the solver's tolerance (1e-9 x the member's size).
+        checked to the solver's tolerance (1e-9 x the member's size). ``check``: a member
+        outside its bounds or breaking a design margin (module docstring) at one of the
+        phases fails too, with the reason; ``allowance`` (rad, mm) tightens the margins by
+        that much (for few phases: what may happen between two samples).
         """
-        p, ok = self.params(P)
+        P = np.atleast_2d(np.asarray(P, float))
+        p, ok, pts = self._params(P)
         m = self.model
         t = cycle_phases(steps)
         th = p.drv_offset[:, None, :] + p.drv_ratio[:, None, :] * (2 * np.pi) * t[None, :, None]
@@ -292,13 +341,150 @@ class ParamType:
             failures[b] = ("the drawn pose cannot be assembled" if k == 0 else
                            f"cannot assemble at phase {t[k - 1]:.4f} rev")
         states, markers = r.states[:, 1:], r.markers[:, 1:]
+        if check:
+            for b, why in enumerate(self._margins(P, p, pts, states, t, allowance)):
+                if ok[b] and why is not None:
+                    ok[b], failures[b] = False, why
         states[~ok] = np.nan
         markers[~ok] = np.nan
         return TypeResult(m.with_params(p), t, markers, states, ok, failures)
 
+    def check_batch(self, P, steps: int = CHECK_STEPS) -> list[str | None]:
+        """Per row of P (B, k): None if it assembles and keeps every design margin at the
+        ``steps`` phases k/steps, else the reason (the general form of a built-in type's
+        hand-written check, at the same phases by default)."""
+        return self.simulate(P, steps, check=True).failures
+
+    def check(self, p, steps: int = CHECK_STEPS) -> str | None:
+        """:meth:`check_batch` of one parameter vector (k,)."""
+        return self.check_batch(np.asarray(p, float)[None], steps)[0]
+
+    def _margins(self, P, p: Params, pts: dict, states, t, allowance=(0.0, 0.0)) -> list[str | None]:
+        """The first broken bound or design margin per member (None: all kept).
+
+        P (B, k); p the members' compiled parameters; pts their local points (``points``);
+        states (B, T, N, 3) mm, rad at phases t (T,); the margins tightened by ``allowance``
+        (rad, mm), the reasons worded with the margins themselves."""
+        m = self.model
+        B = len(P)
+        out: list[str | None] = [None] * B
+        outside = (P < self.lower) | (P > self.upper)
+        for b in np.flatnonzero(outside.any(axis=1)):
+            j = int(np.argmax(outside[b]))
+            out[b] = (f"parameter {self.param_names[j]} = {P[b, j]:.4g} outside its bounds "
+                      f"[{self.lower[j]:.4g}, {self.upper[j]:.4g}]")
+        lim = np.cos(min(self.min_transmission + allowance[0], np.pi / 2))
+        deg = np.degrees(self.min_transmission)
+        min_slot, slot_end = self.min_slot + allowance[1], self.slot_end + allowance[1]
+
+        def world(idx):  # (B, T, 2) world xy of model point idx
+            c = m.point_comp[idx]
+            return states[:, :, c, :2] + _rot2(p.points[:, None, idx, :2], states[:, :, c, 2])
+
+        def report(fail, value, label):
+            for b in np.flatnonzero(fail.any(axis=1)):
+                if out[b] is None:
+                    k = int(np.argmax(fail[b]))
+                    out[b] = label(value[b, k]) + f" at phase {t[k]:.3f} rev"
+
+        names = m.point_names
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for kind, comps, args in self._margin_steps:
+                if kind == "dyad":
+                    a_, _, b_, _, joint, _ = args
+                    C = world(joint)
+                    u, v = C - world(a_), C - world(b_)
+                    c = np.sum(u * v, -1) / (np.linalg.norm(u, axis=-1) * np.linalg.norm(v, axis=-1))
+                    report(~(np.abs(c) <= lim), np.degrees(np.arccos(np.clip(np.abs(c), 0, 1))),
+                           lambda a, j=names[joint]: f"transmission angle at {j} reaches {a:.1f} deg, below {deg:.0f} deg "
+                                                     "(near a dead point)")
+                elif kind == "rrp":
+                    x, _, pa, k = args
+                    i = comps[0]
+                    e = world(pa) - world(x)
+                    e = e / np.linalg.norm(e, axis=-1, keepdims=True)
+                    lc = m.point_comp[m.pol_b[k]]
+                    D = _rot2(p.pol_dir[:, None, k, :2], states[:, :, lc, 2])
+                    c = np.abs(_cross(e, D))
+                    report(~(c <= lim), np.degrees(np.arccos(np.clip(c, 0, 1))),
+                           lambda a, j=names[pa]: f"transmission angle at {j} reaches {a:.1f} deg, below {deg:.0f} deg "
+                                                  "(near a dead point)")
+                else:  # rpr: link i pinned at x slides through swivel pa along its line (pol_b[k], pol_dir[k])
+                    x, _, pa, k = args
+                    i = comps[0]
+                    D = _rot2(p.pol_dir[:, None, k, :2], states[:, :, i, 2])
+                    s = np.sum((world(pa) - world(x)) * D, -1)  # (B, T) swivel along the line from the pin
+                    sgn = np.where(s[:, :1] >= 0, 1.0, -1.0)
+                    s = sgn * s
+                    own = [q for q in self._local if q.split(".")[0] == m.comp_names[i]]
+                    loc = np.stack([pts[q] for q in own], 1) - p.points[:, x, None, :2]  # (B, n, 2) local, from the pin
+                    d = p.pol_dir[:, k, :2]
+                    along = sgn[:, 0, None] * np.sum(loc * d[:, None], -1)
+                    on = np.abs(_cross(loc, d[:, None])) <= 1e-9 * np.maximum(1.0, np.abs(loc).max(axis=(1, 2)))[:, None]
+                    reach = np.where(on, along, 0.0).max(axis=1)  # (B,) the link's last point on the line
+                    report(~(s >= min_slot), s, lambda a, j=names[pa], q=names[x]:
+                           f"swivel {j} comes within {a:.2f} mm of pin {q} (< {self.min_slot:g} mm)")
+                    report(~(s <= reach[:, None] - slot_end), s, lambda a, j=names[pa]:
+                           f"link too short: swivel {j} reaches {a:.1f} mm along it, leaving less than "
+                           f"{self.slot_end:g} mm")
+        return out
+
+    def trace_batch(self, P, t) -> np.ndarray:
+        """Marker ``self.marker`` (B, n, 3) mm of rows P (B, k) at phases t (n,) rev; NaN rows
+        for members that do not assemble (no margins checked)."""
+        P = np.atleast_2d(np.asarray(P, float))
+        t = np.asarray(t, float)
+        p, ok = self.params(P)
+        m = self.model
+        th = p.drv_offset[:, None, :] + p.drv_ratio[:, None, :] * (2 * np.pi) * t[None, :, None]
+        r = self.runner.run(p, th, np.repeat(self.signs, len(P), axis=0), residual=True, markers=True)
+        size = np.maximum(1.0, np.abs(p.points).max(axis=(1, 2)))
+        ok &= ~(r.bad | ~(r.residual <= 1e-9 * size[:, None])).any(axis=1)
+        out = r.markers[:, :, m.marker_names.index(self.marker)].copy()
+        out[~ok] = np.nan
+        return out
+
+    def build(self, p) -> Assembly:
+        """The Assembly of parameters p (k,) at its drawn pose (the template's branch): its
+        points, the poses the plan assembles, shaft positions and gear ratios; AssemblyError
+        if the drawn pose does not assemble."""
+        p = np.asarray(p, float)
+        pts = self.points(p[None])
+        cp, ok = self.params(p[None])
+        if not ok[0]:
+            raise AssemblyError(f"{self.name}: the drawn pose cannot be assembled")
+        asm = copy.deepcopy(self.assembly)
+        m = self.model
+        for c in asm.components:
+            for k in c.points:
+                c.points[k] = np.asarray(c.points[k], float).copy()
+                c.points[k][:2] = pts[f"{c.name}.{k}"][0]
+            s = cp.state0[0, m.comp_names.index(c.name)]
+            c.position = np.array([s[0], s[1], c.position[2]])
+            c.euler = np.array([c.euler[0], c.euler[1], s[5]])
+            c.com = None if c.com is None else np.asarray(c.com, float).copy()
+        fx = {m.comp_names[int(m.fx_comp[i])]: i for i, _, _ in self._shafts}
+        for conn in asm.connections:
+            if isinstance(conn, Fixed) and conn.state is not None and conn.component in fx:
+                conn.state = np.asarray(conn.state, float).copy()
+                conn.state[:2] = cp.fx_state[0, fx[conn.component], :2]
+        for i, q in enumerate(self.parameters):
+            if q.kind == "ratio":
+                a, _, b = q.point.partition("/")
+                for conn in asm.connections:
+                    if isinstance(conn, Phase) and {conn.a, conn.b} == {a, b}:
+                        conn.ratio = float(p[i])
+        return asm
+
 
 def _cross(u, v):
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _rot2(v, ang):
+    """2-vectors v (..., 2) rotated by angles ang (...) rad."""
+    c, s = np.cos(ang), np.sin(ang)
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], -1)
 
 
 def _frame_coords(f0, f1, q):
@@ -372,12 +558,39 @@ def builtin(name: str) -> ParamType:
               for p, lo, hi in zip(make(), mt.lower, mt.upper)]
     if tuple(p.name for p in params) != mt.param_names:
         raise AssertionError(f"{mt.name}: data parameters out of step with the mechanism type")
-    return ParamType(mt.name, mt.build(mt.default), params, marker=mt.marker, description=mt.description)
+    return ParamType(mt.name, mt.build(mt.default), params, marker=mt.marker, description=mt.description,
+                     min_transmission=JANSEN_MIN_TRANSMISSION if mt.name == "jansen" else MIN_TRANSMISSION)
+
+
+_REGISTERED: dict[str, ParamType] = {}
+
+
+def register(typ: ParamType) -> ParamType:
+    """Make a file-defined type known by its name (``get``, ``mechanisms.get``); the same
+    definition twice is fine, another definition under a known name is refused."""
+    from mechhw.design import mechanisms
+
+    if typ.name in mechanisms.TYPES or typ.name in mechanisms.ALIASES:
+        raise AssemblyError(f"type {typ.name}: the name of a built-in type; give the file's [type] another name")
+    old = _REGISTERED.get(typ.name)
+    if old is not None and old.digest != typ.digest:
+        raise AssemblyError(f"type {typ.name}: another definition of this name is already in use "
+                            f"(sha256 {old.digest[:12]} against {typ.digest[:12]})")
+    if old is None:
+        _REGISTERED[typ.name] = typ
+        mechanisms._FILE_TYPES.pop(typ.name, None)
+    return _REGISTERED[typ.name]
+
+
+def get(type_or_name) -> ParamType:
+    """A ParamType as is, a registered file-defined type by name, or a built-in type by name."""
+    if isinstance(type_or_name, ParamType):
+        return type_or_name
+    return _REGISTERED[type_or_name] if type_or_name in _REGISTERED else builtin(type_or_name)
 
 
 def simulate_type(type_or_name, params, steps: int = 100) -> TypeResult:
     """Simulate B members of a type at once: ``params (B, k)`` in the type's parameter order
     (mm, rad) over ``steps`` phases. Returns markers (B, T, M, 3) mm, states (B, T, N, 6) and
     ``ok (B,)``; a member that does not assemble is NaN and ``ok`` False, never raised."""
-    typ = type_or_name if isinstance(type_or_name, ParamType) else builtin(type_or_name)
-    return typ.simulate(params, steps)
+    return get(type_or_name).simulate(params, steps)

@@ -11,7 +11,8 @@ convex hull of discs at its points). Every pin connection becomes a pin part
 (``pin:a.P-b.Q``, head under the lower component) and a cap (``cap:...``, over the upper
 one); a point-on-line connection becomes a pin riding in a slot of the guide component,
 the slot as long as the travel over the given trajectory. Support walls (``WallSpec``)
-are fixed parts with bearing holes.
+are fixed parts with bearing holes, and holes where the pins crossing them move; a wall
+between two layers takes room in the stack (``insert``), and the pins across it are longer.
 
 A part's solid is in its print frame (on z = 0). ``Part.local`` (4, 4) maps the print
 frame to its component's frame (or to the world for fixed parts); the part's placement
@@ -64,13 +65,15 @@ class MeshShape:
 
 @dataclasses.dataclass(frozen=True)
 class WallSpec:
-    """A support wall parallel to the motion plane: outline (k, 2) world mm, bottom z, thickness, shafts (h, 2)."""
+    """A support wall parallel to the motion plane: outline (k, 2) world mm, bottom z, thickness, shafts (h, 2),
+    and ``cuts``: polygons (each (j, 2) world mm) cut out of it, where the pins crossing it move."""
 
     name: str
     outline: np.ndarray
     z: float
     thickness: float
     bearings: np.ndarray  # (h, 2) world xy of the shafts it holds
+    cuts: tuple = ()
 
 
 @dataclasses.dataclass
@@ -114,8 +117,12 @@ def translation(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> np.ndarray:
     return m
 
 
-def layer_stack(layers: dict[str, int], thickness: dict[str, float], gap: float) -> tuple[np.ndarray, np.ndarray]:
-    """Bottom z (m,) and thickness (m,) of each layer, mm: thickest member, ``gap`` apart, from z = 0."""
+def layer_stack(layers: dict[str, int], thickness: dict[str, float], gap: float,
+                insert=None) -> tuple[np.ndarray, np.ndarray]:
+    """Bottom z (m,) and thickness (m,) of each layer, mm: thickest member, ``gap`` apart, from z = 0.
+
+    ``insert`` (m,) mm: extra room under each layer (a support wall and its gap between layer
+    k-1 and k: every layer from k up moves up by it); ``insert[0]`` must be 0."""
     m = max(layers.values()) + 1
     t = np.zeros(m)
     for name, k in layers.items():
@@ -124,18 +131,24 @@ def layer_stack(layers: dict[str, int], thickness: dict[str, float], gap: float)
         empty = np.flatnonzero(t <= 0).tolist()
         raise FabricationError(f"layer(s) {empty} hold no component: number the layers from 0 without gaps")
     bottom = np.concatenate([[0.0], np.cumsum(t + gap)[:-1]])
+    if insert is not None:
+        ins = np.asarray(insert, float)
+        if ins.shape != (m,) or ins[0] != 0 or np.any(ins < 0):
+            raise FabricationError(f"insert must be (m,) = ({m},) mm >= 0 with insert[0] = 0, got {ins.tolist()}")
+        bottom = bottom + np.cumsum(ins)
     return bottom, t
 
 
 def build_parts(assembly: Assembly, layers: dict[str, int], profile: PrintProfile, shapes: dict | None = None,
                 thickness: dict[str, float] | None = None, walls=(), trajectory=None,
-                skip: tuple[str, ...] = ()) -> PartSet:
+                skip: tuple[str, ...] = (), insert=None) -> PartSet:
     """Turn an assembly into parts (see the module doc).
 
     layers: component name -> layer index from 0 (every component not in ``skip``).
     shapes: component name -> GearShape | OutlineShape | MeshShape (default: a link).
     thickness: component name -> mm (default: the profile's link thickness; a mesh's own height).
     trajectory: a ``Trajectory`` of the assembly, needed only for point-on-line slots.
+    insert: (m,) mm of room under each layer for the support walls between layers (``layer_stack``).
     """
     shapes = dict(shapes or {})
     comps = [c for c in assembly.components if c.name not in skip]
@@ -153,7 +166,7 @@ def build_parts(assembly: Assembly, layers: dict[str, int], profile: PrintProfil
             thick[c.name] = float(hi[2] - lo[2])
         else:
             thick[c.name] = float((thickness or {}).get(c.name, profile.link_thickness))
-    bottom, lt = layer_stack(layers, thick, profile.layer_gap)
+    bottom, lt = layer_stack(layers, thick, profile.layer_gap, insert)
     centre = {n: bottom[k] + lt[k] / 2 for n, k in layers.items()}
     z_lo = {n: centre[n] - thick[n] / 2 for n in layers}
     z_hi = {n: centre[n] + thick[n] / 2 for n in layers}
@@ -265,7 +278,8 @@ def build_parts(assembly: Assembly, layers: dict[str, int], profile: PrintProfil
                           translation(xy[0], xy[1], z1 + ac), None, None, hh))
     for w in walls:
         outline = np.asarray(w.outline, float)
-        cs = solids.section(outline, solids.hole_polygons(w.bearings, profile.bearing_radius, profile))
+        holes = solids.hole_polygons(w.bearings, profile.bearing_radius, profile) + [np.asarray(c, float) for c in w.cuts]
+        cs = solids.section(outline, holes)
         parts.append(Part(f"wall:{w.name}", "wall", solids.extrude(cs, w.thickness), None, translation(z=w.z),
                           None, cs, float(w.thickness)))
         _check_wall(parts[-1], profile, warnings)

@@ -22,7 +22,7 @@ from mechhw.files.toml import read_toml
 
 FORMAT = 1
 TOP_KEYS = {"format", "name", "units", "body", "parts", "pins", "actuations", "input", "gearbox", "gears",
-            "synthesis", "print"}
+            "synthesis", "print", "supports"}
 PART_KEYS = {"name", "outline", "mesh", "thickness", "mass", "points"}
 ACT_KEYS = {"name", "point", "attach", "curve", "curve_file", "phases", "types", "offset", "angle", "scale", "gearbox"}
 
@@ -72,6 +72,7 @@ def character_from_dict(data: dict, file: str = "<character>", base: Path | None
     r.keys(gears, {"module", "face_width"}, "gears")
     syn = r.table(data, "synthesis", "synthesis") if "synthesis" in data else {}
     r.keys(syn, {"time_limit"}, "synthesis")
+    supports_walls(data, file)
     profile = None
     if "print" in data:
         from mechhw.files.print_profile import print_profile_from_dict
@@ -89,6 +90,28 @@ def character_from_dict(data: dict, file: str = "<character>", base: Path | None
     for k, chain in enumerate(chains(ch)):  # the structural checks and the reach name their field too
         attach_curve(ch, k, chain)
     return ch
+
+
+def load_supports(path) -> list[int] | None:
+    """The ``[supports]`` table's wall slots of a character file, or None (chosen automatically)."""
+    return supports_walls(read_toml(path), str(path))
+
+
+def supports_walls(data: dict, file: str = "<character>") -> list[int] | None:
+    """``[supports] walls``: ``"auto"`` (None) or a list of slot numbers (0: below the layer
+    stack, k: between layers k-1 and k, the layer count: above it). Whether a slot exists is
+    known after layering; ``mechhw build`` checks it there."""
+    r = _Reader(file)
+    if "supports" not in data:
+        return None
+    t = r.table(data, "supports", "supports")
+    r.keys(t, {"walls"}, "supports")
+    v = t.get("walls", "auto")
+    if v == "auto":
+        return None
+    if not isinstance(v, list) or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v):
+        r.fail("supports.walls", f'must be "auto" or a list of slot numbers >= 0, got {v!r}'[:120])
+    return sorted(set(v))
 
 
 def _gearbox(r: _Reader, d: dict, w: str, k: float) -> GearBox:

@@ -2,7 +2,10 @@
 
 Keys: format, kind, types (T,) str, type_index (B,), params (B, kmax), curves (B, n, 2) mm,
 anchors (B, 2) mm, weights (8,), radius, metric_version, seed, stat_<key> (T,) per type,
-and unless written compact desc_* / shape_* (``curves.Descriptors.to_arrays``).
+type_source (T,) str: the mechanism-type file's text of a type defined in a file ("" for a
+built-in type), so the database rebuilds it with no other file, and type_sha256 (T,) str
+its hash (checked on load), and unless written compact desc_* / shape_*
+(``curves.Descriptors.to_arrays``).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from mechhw.files.atomic import write_bytes
 
 __all__ = ["cache_path", "default_database", "load_database", "save_database", "shipped_path", "to_bytes"]
 
-_STAT_KEYS = ("probes", "infeasible", "rejected", "accepted", "seconds", "saturated")
+_STAT_KEYS = ("probes", "infeasible", "rejected", "accepted", "seconds", "saturated", "batches", "peak_bytes")
 _NEED = ("format", "types", "type_index", "params", "curves", "anchors", "weights", "radius")
 
 
@@ -37,6 +40,9 @@ def to_bytes(db: MotionDatabase, compact: bool = False) -> bytes:
                metric_version=np.int64(db.metric_version), seed=np.int64(db.seed))
     for key in _STAT_KEYS:
         arr["stat_" + key] = np.array([db.stats.get(t, {}).get(key, 0) for t in db.types], dtype=float)
+    defs = getattr(db, "definitions", {})
+    arr["type_source"] = np.array([defs[t].source if t in defs else "" for t in db.types] or [""], dtype=str)[:len(db.types)]
+    arr["type_sha256"] = np.array([defs[t].digest if t in defs else "" for t in db.types] or [""], dtype=str)[:len(db.types)]
     if not compact:
         arr.update(db.descriptors.to_arrays("desc_"))
         arr.update(db.shape.to_arrays("shape_"))
@@ -149,6 +155,7 @@ def _from_npz(z, path) -> MotionDatabase:
     radius = float(z["radius"])
     if not radius > 0:
         raise InputError(path, "radius", f"must be > 0, got {radius}")
+    definitions = _definitions(z, path, types) if "type_source" in keys else {}
     stats = {t: {k: (bool(z["stat_" + k][i]) if k == "saturated" else
                      float(z["stat_" + k][i]) if k == "seconds" else int(z["stat_" + k][i]))
                  for k in _STAT_KEYS if "stat_" + k in keys} for i, t in enumerate(types)}
@@ -159,7 +166,37 @@ def _from_npz(z, path) -> MotionDatabase:
         raise InputError(path, str(e.args[0]), "missing in the motion database") from None
     return MotionDatabase(types, ti, params, curves, anchors, weights, radius,
                           int(z["metric_version"]) if "metric_version" in keys else 1,
-                          int(z["seed"]) if "seed" in keys else 0, stats, desc, shape)
+                          int(z["seed"]) if "seed" in keys else 0, stats, desc, shape, definitions)
+
+
+def _definitions(z, path, types) -> dict:
+    """The file-defined types stored in the archive, rebuilt from their text and checked
+    against their hash and name."""
+    import hashlib
+
+    from mechhw.errors import AssemblyError
+    from mechhw.files.mechanism_type import type_from_text
+
+    src = [str(x) for x in np.atleast_1d(z["type_source"])]
+    sha = [str(x) for x in np.atleast_1d(z["type_sha256"])] if "type_sha256" in z.files else [""] * len(src)
+    if len(src) != len(types) or len(sha) != len(types):
+        raise InputError(path, "type_source", f"{len(src)} entries for {len(types)} types")
+    out = {}
+    for name, text, h in zip(types, src, sha):
+        if not text:
+            continue
+        if hashlib.sha256(text.encode()).hexdigest() != h:
+            raise InputError(path, "type_sha256", f"type {name}: the stored definition does not match its hash")
+        typ = type_from_text(text, f"{path} (type {name})")
+        if typ.name != name:
+            raise InputError(path, "type_source", f"the definition stored for {name} names the type {typ.name}")
+        try:
+            from mechhw.design.types import register
+
+            out[name] = register(typ)
+        except AssemblyError as e:
+            raise InputError(path, "type_source", str(e)) from None
+    return out
 
 
 def cache_path() -> Path:

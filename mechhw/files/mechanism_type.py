@@ -1,7 +1,9 @@
 """The mechanism-type file (TOML, format 1): an assembly drawing plus what varies.
 
 The file is an assembly file (``docs/assembly-format.md``) with two more tables, ``[type]``
-(``name``, optional ``marker`` and ``description``) and ``[parameters]``: one sub-table
+(``name``, optional ``marker``, ``description``, and the design margins
+``min_transmission`` deg, ``min_slot`` and ``slot_end`` in the file's units) and
+``[parameters]``: one sub-table
 per parameter, in the order of the parameter vector, each with exactly one kind key
 (``x``, ``y``, ``radius``, ``angle``, ``length``, ``along``, ``left``, ``ratio``), its
 references, ``bounds = [low, high]`` and an optional ``doc``. Lengths are in the file's
@@ -12,12 +14,13 @@ units, angles in degrees; the ParamType is in mm and radians. Documented in
 from __future__ import annotations
 
 import math
+import tomllib
 from pathlib import Path
 
 from mechhw.design.types import ParamType, Parameter
 from mechhw.errors import AssemblyError, InputError
 from mechhw.files.assembly import UNITS_TO_MM, assembly_from_dict
-from mechhw.files.toml import read_toml
+from mechhw.files.toml import read_text
 
 _POINT_KINDS = ("x", "y", "radius", "angle", "along", "left")
 _KINDS = _POINT_KINDS + ("length", "ratio")
@@ -26,11 +29,24 @@ _EXTRA = {"x": {"scale"}, "y": {"scale"}, "radius": {"about"}, "angle": {"about"
 
 
 def load_type(path) -> ParamType:
-    """Read a mechanism-type TOML into a :class:`ParamType` (mm, rad)."""
-    return type_from_dict(read_toml(path), str(path))
+    """Read a mechanism-type TOML into a :class:`ParamType` (mm, rad); its ``source`` is the
+    file's text (what a motion database stores to rebuild it)."""
+    return type_from_text(read_text(path), str(path))
 
 
-def type_from_dict(data: dict, file: str = "<mechanism type>") -> ParamType:
+def type_from_text(text: str, file: str = "<mechanism type>") -> ParamType:
+    """A mechanism-type TOML text (a file's content) as a :class:`ParamType`; InputError naming ``file``."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(file, "", f"TOML syntax error: {e}") from None
+    return type_from_dict(data, file, source=text)
+
+
+_MARGINS = {"min_transmission": "deg", "min_slot": "length", "slot_end": "length"}
+
+
+def type_from_dict(data: dict, file: str = "<mechanism type>", source: str = "") -> ParamType:
     data = dict(data)
     tdef = data.pop("type", None)
     params = data.pop("parameters", None)
@@ -38,9 +54,10 @@ def type_from_dict(data: dict, file: str = "<mechanism type>") -> ParamType:
         raise InputError(file, "type", "missing table [type] (name, optional marker and description)")
     if not isinstance(params, dict) or not params:
         raise InputError(file, "parameters", "missing table [parameters] (one sub-table per parameter)")
+    allowed = ("description", "marker", "name") + tuple(_MARGINS)
     for k in tdef:
-        if k not in ("name", "marker", "description"):
-            raise InputError(file, f"type.{k}", "unknown field (expected one of: description, marker, name)")
+        if k not in allowed:
+            raise InputError(file, f"type.{k}", f"unknown field (expected one of: {', '.join(sorted(allowed))})")
     name = tdef.get("name")
     if not isinstance(name, str) or not name:
         raise InputError(file, "type.name", "must be a non-empty string")
@@ -50,8 +67,17 @@ def type_from_dict(data: dict, file: str = "<mechanism type>") -> ParamType:
     asm = assembly_from_dict(data, file)
     mm = UNITS_TO_MM[data["units"]]
     out = [_parameter(file, pname, spec, mm) for pname, spec in params.items()]
+    margins = {}
+    for k, unit in _MARGINS.items():
+        if k in tdef:
+            v = tdef[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (
+                    unit == "deg" and v >= 90):
+                raise InputError(file, f"type.{k}", "must be a number >= 0" + (" and < 90 (degrees)" if unit == "deg" else ""))
+            margins[k] = math.radians(v) if unit == "deg" else v * mm
     try:
-        return ParamType(name, asm, out, marker=marker, description=str(tdef.get("description", "")))
+        return ParamType(name, asm, out, marker=marker, description=str(tdef.get("description", "")), source=source,
+                         **margins)
     except AssemblyError as e:
         raise InputError(file, "parameters", str(e)) from None
 
@@ -118,9 +144,9 @@ def _parameter(file: str, pname: str, spec, mm: float) -> Parameter:
 
 
 def find_type(name) -> ParamType:
-    """A type by file path (``*.toml``) or by built-in name (``mechanisms.get``)."""
-    from mechhw.design.types import builtin
+    """A type by file path (``*.toml``), or by the name of a built-in or registered type."""
+    from mechhw.design.types import get
 
     if isinstance(name, Path) or str(name).endswith(".toml"):
         return load_type(name)
-    return builtin(str(name))
+    return get(str(name))

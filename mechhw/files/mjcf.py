@@ -18,7 +18,10 @@ Structure:
   left out gets a massless carriage sliding on its line, joined to the point by a
   ``<connect>`` (a ``<weld>`` with ``lock_rotation``);
 * every ``phase`` connection is ``<joint joint1 joint2 polycoef="0 ratio 0 0 0">`` between
-  the two gears' hinges (both must turn about their own z relative to the world);
+  the two gears' hinges (both must turn about their own z relative to the world); a
+  non-circular pair gets its slope at phase 0 there, and its whole profile over one turn in
+  ``<custom><numeric name="mechhw_profile_phaseK">`` (``_profile_table``), from which
+  ``drivers.sim.world.World`` re-linearizes the coupling at the current angle before every step;
 * the driver's hinge is the crank joint, with a ``<motor>`` on it, its axis turned so that
   its angle increases with the driver's phase; ``<custom>`` records its name and ratio.
 
@@ -42,6 +45,7 @@ from mechhw.errors import AssemblyError
 MM = 1e-3  # m per mm
 WORLD = -1  # node index of the world in the connection graph
 CRANK_MOTOR = "crank_motor"
+PROFILE_PREFIX = "mechhw_profile_"  # <numeric> of a non-circular coupling: see _profile_table
 
 
 @dataclasses.dataclass
@@ -55,6 +59,7 @@ class MjcfOptions:
     min_inertia: float = 1e-12  # kg m^2, floor of each principal moment
     axis_offset_mm: float = 10.0  # second connect point along a spatial pin's axis
     sliders_first: bool = True  # grow the tree through point_on_line before pins
+    profile_samples: int = 720  # samples over one turn of a non-circular pair's profile
 
 
 @dataclasses.dataclass
@@ -68,6 +73,7 @@ class MjcfModel:
     loops: list[str]  # labels of the connections closed by <connect>
     couplings: list[str]  # labels of the phase connections written as joint equalities
     floored_mass: list[str]  # components given MjcfOptions.min_mass
+    noncircular: list[str] = dataclasses.field(default_factory=list)  # couplings with a profile in <custom>
 
 
 def _label(c, k: int) -> str:
@@ -105,11 +111,13 @@ def _principal(inertia: np.ndarray, floor: float) -> np.ndarray:
     for _ in range(2):
         for k in range(3):
             others = [I[j] for j in range(3) if j != k]
-            short = I[k] - sum(others)
+            # short of I[k] (1 + 1e-9): a margin so the 12-digit MJCF text still passes MuJoCo's
+            # strict A + B >= C, even for a lamina given exactly [Izz/2, Izz/2, Izz]
+            short = I[k] * (1 + 1e-9) - sum(others)
             if short > 0:
                 for j in range(3):
                     if j != k:
-                        I[j] += short / 2 * (1 + 1e-9)  # margin for rounding in MuJoCo's check
+                        I[j] += short / 2
     return I
 
 
@@ -148,7 +156,12 @@ def _tree_joint(edge: _Edge, child: int, names: list[str], R: list, T: list, loc
         pa = names.index(pol.a.component)
         p_world = T[pa] + R[pa] @ local(pol.a)
         axis_world = R[pa] @ (pol.axis / np.linalg.norm(pol.axis))
-        joints.append(dict(type="hinge", pos=Rc.T @ (p_world - T[child]) * MM, axis=Rc.T @ axis_world))
+        hinge = dict(type="hinge", pos=Rc.T @ (p_world - T[child]) * MM, axis=Rc.T @ axis_world)
+        # MuJoCo applies a body's joints in order, each about the frame the earlier ones left.
+        # The point's component slides along the parent's line, then turns about the point;
+        # the line's component must turn about the (parent's) point first, then slide along
+        # its own, turned line: sliding first would carry the pivot off the point.
+        joints = joints + [hinge] if child == pa else [hinge] + joints
     return joints
 
 
@@ -233,17 +246,17 @@ def assembly_to_mjcf(asm: Assembly, options: MjcfOptions | None = None) -> MjcfM
     if drv.ratio == 0:
         raise AssemblyError("mjcf export: driver ratio is 0")
 
-    # phase couplings
+    # phase couplings (a non-circular pair: its profile sampled over one turn of b)
     couplings = []
     eq_joint = []
     for k, c in enumerate(conns):
         if isinstance(c, Phase):
-            if c.profile is not None:
-                raise AssemblyError(f"mjcf export: {labels[k]}: non-circular gear profiles cannot be written "
-                                    "as a polynomial joint coupling")
             ja = _world_hinge(idx[c.a], parent, joint_specs, names, labels[k])
             jb = _world_hinge(idx[c.b], parent, joint_specs, names, labels[k])
-            eq_joint.append((labels[k], ja["name"], jb["name"], float(c.ratio)))
+            table, slope = None, float(c.ratio)
+            if c.profile is not None:
+                table, slope = _profile_table(c.profile, float(S0[idx[c.b], 5]), labels[k], o.profile_samples)
+            eq_joint.append((labels[k], ja["name"], jb["name"], slope, table))
             couplings.append(labels[k])
 
     # loop closures: pins and sliders left out of the tree
@@ -324,9 +337,11 @@ def assembly_to_mjcf(asm: Assembly, options: MjcfOptions | None = None) -> MjcfM
         kind = "weld" if sl["lock"] else "connect"
         extra = {} if sl["lock"] else {"anchor": "0 0 0"}
         ET.SubElement(eq, kind, name=sl["name"], body1=sl["name"], body2=sl["point"], solref=sr, solimp=si, **extra)
-    for k, (lab, ja, jb, ratio) in enumerate(eq_joint):
+    for k, (lab, ja, jb, ratio, table) in enumerate(eq_joint):
         ET.SubElement(eq, "joint", name=f"phase{k}", joint1=ja, joint2=jb, polycoef=_fmt([0, ratio, 0, 0, 0]),
                       solref=sr, solimp=si)
+        if table is not None:
+            ET.SubElement(custom, "numeric", name=f"{PROFILE_PREFIX}phase{k}", data=_fmt(table))
     if not len(eq):
         root.remove(eq)
     act = ET.SubElement(root, "actuator")
@@ -334,7 +349,7 @@ def assembly_to_mjcf(asm: Assembly, options: MjcfOptions | None = None) -> MjcfM
     ET.indent(root)
     xml = ET.tostring(root, encoding="unicode") + "\n"
     return MjcfModel(xml, crank["name"], float(drv.ratio), {k: v for k, v in joint_names.items() if v},
-                     loops, couplings, floored)
+                     loops, couplings, floored, [e[0] for e in eq_joint if e[4] is not None])
 
 
 def _cut_slider(pol: PointOnLine, label: str, k: int, names, R, T, local) -> dict:
@@ -348,6 +363,25 @@ def _cut_slider(pol: PointOnLine, label: str, k: int, names, R, T, local) -> dic
         joints.append(dict(type="hinge", axis=pol.axis / np.linalg.norm(pol.axis)))
     return dict(name=f"slider{k}", line=pol.b.component, point=pol.a.component, lock=bool(pol.lock_rotation),
                 pos=R[b].T @ (pw - T[b]) * MM, joints=joints, label=label)
+
+
+def _profile_table(profile, alpha_b0: float, label: str, n: int) -> tuple[np.ndarray, float]:
+    """A non-circular pair's ``theta_a = g(theta_b)`` (hinge angles from phase 0, rad) as
+    numbers (n + 1,) ``[k, p_0 .. p_{n-1}]``, where g = k theta + p(theta) with p periodic
+    over one turn, sampled at theta = 2 pi j / n (p_0 = 0); and g'(0).
+
+    ``profile(alpha_b) -> (f, df)`` rad; raises AssemblyError unless one turn of b turns a by
+    a whole number of turns k (a gear pair's profile)."""
+    two_pi = 2 * np.pi
+    th = two_pi * np.arange(n) / n
+    f, df = (np.asarray(v, float) for v in profile(alpha_b0 + np.concatenate([th, th + two_pi])))
+    drift = (f[n:] - f[:n]) / two_pi
+    k = float(np.round(drift[0]))
+    if k == 0 or np.max(np.abs(drift - k)) > 1e-9:
+        raise AssemblyError(f"mjcf export: {label}: the non-circular profile does not turn a by a whole number of "
+                            f"turns per turn of b (drift {drift.min():.6g} .. {drift.max():.6g} turns)")
+    g = f[:n] - f[0]
+    return np.concatenate([[k], g - k * th]), float(df[0])
 
 
 def _world_hinge(i: int, parent, joint_specs, names, what: str) -> dict:

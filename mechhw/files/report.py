@@ -67,9 +67,11 @@ def report_md(res, instance, density_g_cm3: float) -> str:
                                                  for k, v in sorted(kinds.items())])
     sp = res.supports
     lines += ["", "## Supports", "",
-              f"- {len(sp.walls)} support wall(s) at grid slices {sp.walls}; "
+              f"- {len(sp.walls)} support wall(s) in slots {sp.walls} of the {res.layering.count} layers (slot 0: "
+              f"below the stack, k: between layers k-1 and k, {res.layering.count}: above it); "
               f"{len(sp.supported)} shaft(s) held: " + (", ".join(f"`{n}`" for n in sp.supported) or "none") + ".",
-              "- Unsupported shafts: " + (", ".join(f"`{n}`" for n in sp.unsupported) or "none") + ".", "",
+              "- Unsupported shafts: " + (", ".join(f"`{n}`" for n in sp.unsupported) or "none") + ".",
+              *(f"  - `{n}`: {sp.why[n]}" for n in sp.unsupported if n in getattr(sp, "why", {})), "",
               "## Checks", "",
               f"- Every part is a watertight solid; placed by `motion.csv`, no two parts intersect at "
               f"{res.checked_phases} phases of the cycle (manifold3d boolean intersection).", "",

@@ -3,9 +3,10 @@
  * RX: the USART_RX ISR stores bytes in a 128-byte ring; link_poll() (main loop)
  * assembles frames. A frame is accepted when its length byte is in range, its
  * last byte is PROTO_SYNC and its CRC matches. After a bad frame whose last byte
- * was not a sync, bytes are dropped until the next sync ("hunting"); a lone sync
- * where a length byte is expected is skipped silently, so the host may prefix a
- * retransmission with 0x7E to resynchronise.
+ * was not a sync, bytes are dropped until the next sync ("hunting") or until the
+ * line has been quiet for PROTO_INTERBYTE_TIMEOUT_MS; a lone sync where a length
+ * byte is expected is skipped silently, so the host may prefix a retransmission
+ * with 0x7E to resynchronise.
  */
 #include <avr/io.h>
 #include <avr/interrupt.h>
@@ -104,10 +105,16 @@ uint8_t link_poll(uint32_t now)
         hunting = 1;
         return LINK_BAD;
     }
-    if (fpos && (now - last_byte_time) > (PROTO_TICK_HZ / 1000UL) * PROTO_INTERBYTE_TIMEOUT_MS) {
-        fpos = 0;
-        link_rx_errors++;
-        return LINK_BAD;
+    /* The host sends one request and waits for the answer, so a quiet line means the
+     * next byte starts a frame: drop a partial frame, and stop hunting for a sync byte
+     * (0x7E occurs inside data too; hunting into a resent frame would find it there). */
+    if ((fpos || hunting) && (now - last_byte_time) > (PROTO_TICK_HZ / 1000UL) * PROTO_INTERBYTE_TIMEOUT_MS) {
+        hunting = 0;
+        if (fpos) {
+            fpos = 0;
+            link_rx_errors++;
+            return LINK_BAD;
+        }
     }
     while (rx_head != rx_tail) {
         uint8_t b = rx_buf[rx_tail];

@@ -183,25 +183,35 @@ static void handle(uint8_t seq, const uint8_t *a, uint8_t n)
         respond(seq, PROTO_RSP_OK, 0, 0);
         return;
     case PROTO_CMD_QUEUE_STEP: {
-        NEED(9);
-        uint8_t dir = a[0];
-        uint32_t interval = get_u32(a + 1);
-        uint16_t count = get_u16(a + 5);
-        int16_t add = (int16_t)get_u16(a + 7);
+        /* 1..PROTO_SEGMENTS_PER_FRAME segments of 9 bytes, checked first and queued all or
+         * none, so a refused frame leaves the queue as it was (a retry cannot double them) */
+        uint8_t k = n / 9;
+        if (n == 0 || n != k * 9 || k > PROTO_SEGMENTS_PER_FRAME) {
+            respond(seq, PROTO_RSP_ERR_LENGTH, 0, 0);
+            return;
+        }
         if (!enabled || sg_homing()) {
             respond(seq, PROTO_RSP_ERR_STATE, 0, 0);
             return;
         }
-        int64_t last = (int64_t)interval + (int64_t)add * (int64_t)(count - 1);
-        if (count == 0 || dir > 1 || interval < PROTO_MIN_INTERVAL || interval > 0x7FFFFFFFUL ||
-            last < PROTO_MIN_INTERVAL || last > 0x7FFFFFFFL) {
-            respond(seq, PROTO_RSP_ERR_ARG, 0, 0);
-            return;
+        for (const uint8_t *s = a; s < a + n; s += 9) {
+            uint32_t interval = get_u32(s + 1);
+            uint16_t count = get_u16(s + 5);
+            int16_t add = (int16_t)get_u16(s + 7);
+            int64_t last = (int64_t)interval + (int64_t)add * (int64_t)(count - 1);
+            if (count == 0 || s[0] > 1 || interval < PROTO_MIN_INTERVAL || interval > 0x7FFFFFFFUL ||
+                last < PROTO_MIN_INTERVAL || last > 0x7FFFFFFFL) {
+                respond(seq, PROTO_RSP_ERR_ARG, 0, 0);
+                return;
+            }
         }
-        if (!sg_push_step(dir, interval, count, add)) {
+        /* the step ISR only frees entries meanwhile: k free now stays k free */
+        if (sg_queue_free() < k) {
             respond(seq, PROTO_RSP_ERR_QUEUE_FULL, 0, 0);
             return;
         }
+        for (const uint8_t *s = a; s < a + n; s += 9)
+            sg_push_step(s[0], get_u32(s + 1), get_u16(s + 5), (int16_t)get_u16(s + 7));
         out[0] = sg_queue_free();
         respond(seq, PROTO_RSP_OK, out, 1);
         return;

@@ -16,9 +16,9 @@
 #ifndef MECHHW_PROTOCOL_H
 #define MECHHW_PROTOCOL_H
 
-#define PROTO_VERSION 1
+#define PROTO_VERSION 2
 #define PROTO_FW_MAJOR 1
-#define PROTO_FW_MINOR 0
+#define PROTO_FW_MINOR 1
 
 #define PROTO_SYNC 0x7E
 #define PROTO_MIN_FRAME 5
@@ -28,13 +28,15 @@
 
 #define PROTO_TICK_HZ 16000000UL   /* MCU clock: Timer1 at F_CPU, no prescaler */
 #define PROTO_BAUD 250000UL        /* 8N1, U2X, UBRR0 = 7: exact at 16 MHz */
-#define PROTO_QUEUE_SIZE 48        /* motion queue entries (segments + clock marks) */
+#define PROTO_QUEUE_SIZE 96        /* motion queue entries (segments + clock marks) */
+#define PROTO_SEGMENTS_PER_FRAME 6 /* QUEUE_STEP carries 1..6 segments (9 bytes each) */
 #define PROTO_MIN_INTERVAL 64      /* ticks; shortest accepted step interval (250 kHz) */
 #define PROTO_MISS_TICKS 160       /* a step later than this (10 us) counts as missed */
 #define PROTO_WATCHDOG_DEFAULT_MS 500
 #define PROTO_WATCHDOG_MIN_MS 20
 #define PROTO_WATCHDOG_MAX_MS 60000
-#define PROTO_INTERBYTE_TIMEOUT_MS 2  /* a partial frame idle this long is dropped */
+#define PROTO_INTERBYTE_TIMEOUT_MS 2  /* a partial frame idle this long is dropped, and the
+                                         hunt for a sync byte ends: a new frame starts */
 
 /* commands (first payload byte of a request) */
 #define PROTO_CMD_IDENTIFY 0x01     /* -> proto u8, fw_major u8, fw_minor u8, tick_hz u32,
@@ -44,7 +46,8 @@
 #define PROTO_CMD_STATUS 0x03       /* -> flags u8, queue_free u8, position i32, clock u32,
                                           missed u16, underruns u16, rx_errors u16 */
 #define PROTO_CMD_ENABLE 0x04       /* on u8 */
-#define PROTO_CMD_QUEUE_STEP 0x05   /* dir u8, interval u32, count u16, add i16 -> queue_free u8 */
+#define PROTO_CMD_QUEUE_STEP 0x05   /* 1..6 x (dir u8, interval u32, count u16, add i16), all or
+                                       none -> queue_free u8 */
 #define PROTO_CMD_SET_CLOCK 0x06    /* clock u32 (queued) -> queue_free u8 */
 #define PROTO_CMD_HOME 0x07         /* dir u8, interval u32, max_steps u32 */
 #define PROTO_CMD_ESTOP 0x08

@@ -13,9 +13,9 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
-VERSION = 1
+VERSION = 2
 FW_MAJOR = 1
-FW_MINOR = 0
+FW_MINOR = 1
 
 SYNC = 0x7E
 MIN_FRAME = 5
@@ -25,7 +25,8 @@ CRC_POLY = 0x1021
 
 TICK_HZ = 16_000_000  # MCU clock ticks per second
 BAUD = 250_000
-QUEUE_SIZE = 48
+QUEUE_SIZE = 96
+SEGMENTS_PER_FRAME = 6  # QUEUE_STEP carries 1..6 segments
 MIN_INTERVAL = 64  # ticks
 MISS_TICKS = 160  # ticks
 WATCHDOG_DEFAULT_MS = 500
@@ -119,48 +120,70 @@ def encode_frame(seq: int, payload: bytes) -> bytes:
 
 
 class FrameDecoder:
-    """Incremental receive-side parser with the firmware's resync rules.
+    """Incremental receive-side parser that resynchronises by CRC, not by the sync byte.
 
     ``feed(data)`` returns the list of ``(seq, payload)`` of valid frames and counts
-    damaged ones in ``errors``.
+    damage events in ``errors`` (one per damaged frame or run of garbage).
+
+    Frames are not byte-stuffed, so 0x7E also occurs inside data (clock bytes, CRCs).
+    Hunting for the next 0x7E after damage can therefore land inside a frame, and as a
+    retransmitted reply is the same bytes every time, it lands at the same place in
+    every copy: the parser can stay out of step with every resend. Instead, after
+    damage every later offset is tried as a frame start and the first one that holds a
+    complete frame (length in range, last byte 0x7E, CRC right) is taken.
     """
 
     def __init__(self) -> None:
         self._buf = bytearray()
-        self._hunting = False
+        self._resync = False
         self.errors = 0
 
     def reset(self) -> None:
         self._buf.clear()
-        self._hunting = False
+        self._resync = False
+
+    def _frame_at(self, i: int) -> int:
+        """Length of a valid complete frame at offset i, 0 if none there, -1 if it needs more bytes."""
+        buf = self._buf
+        n = buf[i]
+        if n < MIN_FRAME or n > MAX_FRAME:
+            return 0
+        if i + n > len(buf):
+            return -1
+        if buf[i + n - 1] != SYNC or crc16(buf[i:i + n - 3]) != (buf[i + n - 3] | (buf[i + n - 2] << 8)):
+            return 0
+        return n
 
     def feed(self, data: bytes) -> list[tuple[int, bytes]]:
         out: list[tuple[int, bytes]] = []
-        for b in data:
-            buf = self._buf
-            if not buf:
-                if b == SYNC:
-                    self._hunting = False
+        buf = self._buf
+        buf += data
+        i = 0
+        while i < len(buf):
+            if not self._resync:
+                if buf[i] == SYNC:  # a sync where a length is expected: skipped
+                    i += 1
                     continue
-                if self._hunting:
+                n = self._frame_at(i)
+                if n < 0:
+                    break  # wait for the rest of this frame
+                if n:
+                    out.append((buf[i + 1], bytes(buf[i + 2:i + n - 3])))
+                    i += n
                     continue
-                if b < MIN_FRAME or b > MAX_FRAME:
-                    self.errors += 1
-                    self._hunting = True
-                    continue
-                buf.append(b)
+                self.errors += 1  # damaged frame or garbage: look for a frame at every later offset
+                self._resync = True
+                i += 1
                 continue
-            buf.append(b)
-            if len(buf) < buf[0]:
-                continue
-            frame = bytes(buf)
-            buf.clear()
-            n = frame[0]
-            if b != SYNC or crc16(frame[: n - 3]) != (frame[n - 3] | (frame[n - 2] << 8)):
-                self.errors += 1
-                self._hunting = b != SYNC
-                continue
-            out.append((frame[1], frame[2 : n - 3]))
+            # resynchronising: the first offset that holds a complete valid frame
+            found = next((j for j in range(i, len(buf)) if self._frame_at(j) > 0), None)
+            if found is None:
+                # offsets with a whole maximal frame behind them are ruled out; keep the rest
+                i = max(i, len(buf) - MAX_FRAME + 1)
+                break
+            i = found
+            self._resync = False
+        del buf[:i]
         return out
 
 
@@ -184,6 +207,14 @@ def req_enable(on: bool) -> bytes:
 def req_queue_step(direction: int, interval: int, count: int, add: int) -> bytes:
     """direction: DIR_POSITIVE/DIR_NEGATIVE; interval in ticks; count steps; add ticks/step."""
     return struct.pack("<BBIHh", CMD_QUEUE_STEP, direction, interval, count, add)
+
+
+def req_queue_steps(segments) -> bytes:
+    """One QUEUE_STEP with 1..SEGMENTS_PER_FRAME ``(direction, interval, count, add)``, queued all or none."""
+    segments = list(segments)
+    if not 1 <= len(segments) <= SEGMENTS_PER_FRAME:
+        raise ValueError(f"a QUEUE_STEP frame carries 1..{SEGMENTS_PER_FRAME} segments, got {len(segments)}")
+    return bytes((CMD_QUEUE_STEP,)) + b"".join(struct.pack("<BIHh", *s) for s in segments)
 
 
 def req_set_clock(clock: int) -> bytes:

@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 
 from mechhw.design import atlas as design_atlas
-from mechhw.design import database, mechanisms
+from mechhw.design import database
 from mechhw.errors import require
 
 __all__ = ["cluster_client", "run_tasks", "task_keys", "build_atlas"]
@@ -47,24 +47,28 @@ def cluster_client(scheduler: str | None = None, workers: int | None = None, pro
         yield client
 
 
-def run_tasks(tasks, weights, kwargs: dict, client=None, progress: Callable[[int, str], None] | None = None):
+def run_tasks(tasks, weights, kwargs: dict, client=None, progress: Callable[[int, str], None] | None = None,
+              ship: dict | None = None):
     """Results of ``explore_shard`` for tasks [(key, type, shard)], as {key: TypeSamples}.
 
+    ``ship``: what a task gets for a type name (a file-defined type's ParamType; default
+    the name).
     ``client`` None runs them here one after another in key order. ``progress(n, type)``
     gets each finished task's accepted count (in arrival order: it is only a report).
     """
     shards = 1 + max((j for _, _, j in tasks), default=0)
     w = np.asarray(weights, float)
+    ship = {} if ship is None else ship
     if client is None:
         out = {}
         for key, t, j in tasks:
-            out[key] = design_atlas.explore_shard(t, j, shards, w, **kwargs)
+            out[key] = design_atlas.explore_shard(ship.get(t, t), j, shards, w, **kwargs)
             if progress:
                 progress(out[key].accepted, t)
         return out
     distributed = require("dask.distributed", "atlas")
-    futures = {client.submit(design_atlas.explore_shard, t, j, shards, w, key=key, pure=False, **kwargs): (key, t)
-               for key, t, j in tasks}
+    futures = {client.submit(design_atlas.explore_shard, ship.get(t, t), j, shards, w, key=key, pure=False,
+                             **kwargs): (key, t) for key, t, j in tasks}
     out = {}
     for fut in distributed.as_completed(list(futures)):
         key, t = futures[fut]
@@ -77,8 +81,9 @@ def run_tasks(tasks, weights, kwargs: dict, client=None, progress: Callable[[int
 def build_atlas(types=None, max_per_type: int | None = 3000, seed: int = 0, radius: float = database.DEFAULT_RADIUS,
                 metric=None, shards: int = 1, client=None, progress: Callable[[int, str], None] | None = None,
                 **explore_kwargs) -> database.MotionDatabase:
-    """Explore every type (default ``mechanisms.DATABASE_TYPES``) as ``shards`` tasks each, on
-    ``client`` (a dask Client; None: here), and merge them in task order into one database.
+    """Explore every type (default ``mechanisms.DATABASE_TYPES``; names or ``types.ParamType``
+    s, ``database.resolve_types``) as ``shards`` tasks each, on ``client`` (a dask Client;
+    None: here), and merge them in task order into one database.
 
     ``max_per_type`` None explores to saturation (the paper's "until no further samples
     could be found"); otherwise each shard stops at ceil(max_per_type / shards) curves and
@@ -86,18 +91,19 @@ def build_atlas(types=None, max_per_type: int | None = 3000, seed: int = 0, radi
     """
     from mechhw.design import metric as metric_mod
 
-    types = [mechanisms.ALIASES.get(t, t) for t in (types or mechanisms.DATABASE_TYPES)]
-    for t in types:
-        mechanisms.get(t)  # KeyError names the known ones
+    typs = database.resolve_types(types)
+    types = [t.name for t in typs]
     metric = metric or metric_mod.default_metric()
     cap = None if max_per_type is None else math.ceil(max_per_type / shards)
     kwargs = dict(max_curves=cap if cap is not None else 10**9, radius=radius, seed=seed, **explore_kwargs)
     if cap is None:
         kwargs.setdefault("max_probes", 10**12)
     plain = {k: v for k, v in sorted(kwargs.items()) if not callable(v)}
-    tag = "-" + hashlib.sha1(repr((plain, np.asarray(metric.weights, float).tobytes())).encode()).hexdigest()[:10]
+    digests = [t.digest for t in typs]  # two file types of one name but different contents: other keys
+    tag = "-" + hashlib.sha1(repr((plain, np.asarray(metric.weights, float).tobytes(), digests)).encode()).hexdigest()[:10]
     tasks = task_keys(types, shards, seed, tag)
-    results = run_tasks(tasks, metric.weights, kwargs, client, progress)
+    ship = {t.name: database.shipped_arg(t) for t in typs}
+    results = run_tasks(tasks, metric.weights, kwargs, client, progress, ship)
     merged = [design_atlas.merge_shards([results[k] for k, tt, _ in tasks if tt == t], metric.weights, radius,
                                     max_per_type) for t in types]
-    return database.MotionDatabase.from_samples(merged, metric, radius, seed)
+    return database.MotionDatabase.from_samples(merged, metric, radius, seed, {t.name: t for t in typs if t.source})

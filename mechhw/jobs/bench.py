@@ -158,8 +158,13 @@ def _after(b, flips) -> bool:
 
 
 def bench(design, device, rpms=(5.0, 10.0, 20.0, 40.0), cycles: float = 2.0, out=None, cal=None,
-          threshold_Nm: float | None = None, progress=None) -> list[BenchSpeed]:
-    """Runs at each crank rpm on one device session; the report goes to ``out`` (if given)."""
+          threshold_Nm: float | None = None, progress=None, clock=None) -> list[BenchSpeed]:
+    """Runs at each crank rpm on one device session; the report goes to ``out`` (if given).
+
+    ``clock``: the servo driver's clock (default the wall clock); a
+    ``drivers.base.VirtualClock`` with ``port = "sim"`` runs the whole bench in simulated
+    time (a stepper refuses one: simavr runs in real time).
+    """
     from mechhw.design.solver import simulate
     from mechhw.files.assembly import load_assembly
     from mechhw.jobs.calib import apply_calibration
@@ -184,7 +189,7 @@ def bench(design, device, rpms=(5.0, 10.0, 20.0, 40.0), cycles: float = 2.0, out
         limits = None
     speeds: list[BenchSpeed] = []
     failure: BaseException | None = None
-    with open_device(cfg, traj, design) as drv:
+    with open_device(cfg, traj, design, clock=clock) as drv:
         if calib is not None:
             from mechhw.jobs.calib import check_identity, device_identity
 

@@ -4,8 +4,9 @@ Stages (paper Sec. 6.2-6.4): read (a character is designed first, ``design.drive
 pins to the ground become shafts -> simulate 360 phases -> find the gears and which pairs mesh
 -> collision sets and the layer solve (meshing gears share a layer; parts on one shaft keep
 every part the shaft passes through out of their span) -> the 3-D check -> supports (walls
-below and above the stack) -> solids (``mechhw.fab``) -> the exact check: every pair of
-parts placed by motion.csv, intersected with manifold3d at every checked phase -> files.
+below, above and between the layers: ``jobs.build_supports``) -> solids (``mechhw.fab``) ->
+the exact check: every pair of parts placed by motion.csv, intersected with manifold3d at
+every checked phase -> files.
 
 Every output is written together, or none is (``files.atomic.write_all``). Lengths mm.
 """
@@ -19,9 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mechhw.design.assembly import Assembly, Fixed, Phase, Pin, PointOnLine
+from mechhw.design.assembly import Assembly, Fixed, Pin, PointOnLine
 from mechhw.design.printing import DEFAULT_PROFILE, PrintProfile
 from mechhw.errors import FabricationError, InputError, require
+from mechhw.fab.gear_plan import Gear, find_gears, groups as _groups  # noqa: F401 (find_gears, Gear: re-exported)
 
 __all__ = ["BuildResult", "build_file", "grounded_to_shafts", "find_gears", "intersections", "STEPS", "MOTION_STEPS"]
 
@@ -29,17 +31,6 @@ STEPS = 360  # simulated phases (the collision sets and the 3-D check)
 MOTION_STEPS = 72  # phases of motion.csv and of the exact check
 MODULES = (2.0, 1.5, 1.25, 1.0)  # gear modules tried, in order, when a design file gives none
 PLA_DENSITY = 1.24  # g/cm^3, for the filament estimate
-
-
-@dataclasses.dataclass
-class Gear:
-    """A spur gear found in an assembly: its pitch radius, module and teeth, mm."""
-
-    name: str
-    radius: float
-    module: float
-    teeth: int
-    phase: float = 0.0  # rad, local angle of one tooth (set so meshing pairs engage at phase 0)
 
 
 @dataclasses.dataclass
@@ -119,113 +110,6 @@ def grounded_to_shafts(asm: Assembly) -> Assembly:
         asm.connections[ks[0]] = Fixed(name, free_phase=True)
     asm.connections = [c for k, c in enumerate(asm.connections) if k not in drop]
     return asm
-
-
-def find_gears(asm: Assembly, model, states0: np.ndarray, modules: dict | None = None,
-               warnings: list | None = None) -> tuple[dict, list]:
-    """The spur gears of ``asm`` and the pairs that mesh.
-
-    A gear is a component on a shaft with points ``O`` (its axis) and ``pitch`` (on its pitch
-    circle); two gears mesh when a constant-ratio ``phase`` connection with a negative ratio
-    joins them and their axes are r1 + r2 apart at phase 0 (states0 (N, 6)). ``modules``
-    {gear: mm} fixes a module (a character's design gives it); otherwise each meshing group
-    takes the first of ``MODULES`` that gives every gear in it an integer tooth count >= 8.
-    Tooth phases are set along the meshing graph so that each pair engages at phase 0.
-    Returns ({name: Gear}, [(a, b)], {name: pitch radius} of every gear, toothed or not).
-    """
-    warnings = warnings if warnings is not None else []
-    on_shaft = {c.component for c in asm.all_connections() if isinstance(c, Fixed) and c.free_phase}
-    radius = {c.name: float(np.linalg.norm(c.points["pitch"][:2] - c.points["O"][:2]))
-              for c in asm.components if c.name in on_shaft and "O" in c.points and "pitch" in c.points}
-    radius = {k: v for k, v in radius.items() if v > 0}
-    ci = {n: i for i, n in enumerate(model.comp_names)}
-
-    def centre(n):
-        return states0[ci[n], :2] + _rot(states0[ci[n], 5]) @ asm.component(n).points["O"][:2]
-
-    mesh = []
-    for c in asm.connections:
-        if not isinstance(c, Phase) or c.a not in radius or c.b not in radius:
-            continue
-        if c.profile is not None:
-            warnings.append(f"gears {c.a}, {c.b}: a non-circular pair is drawn as tip circles, without teeth")
-            continue
-        if c.ratio >= 0:
-            continue  # 1: keyed on one shaft; other positive ratios are not external pairs
-        d = float(np.linalg.norm(centre(c.a) - centre(c.b)))
-        if abs(d - radius[c.a] - radius[c.b]) > 1e-3 or abs(abs(c.ratio) - radius[c.b] / radius[c.a]) > 1e-6:
-            warnings.append(f"gears {c.a}, {c.b}: axes {d:.3f} mm apart, ratio {c.ratio:g}, do not fit pitch radii "
-                            f"{radius[c.a]:.3f} and {radius[c.b]:.3f} mm: not meshed")
-            continue
-        mesh.append((c.a, c.b))
-    groups = _groups(list(radius), mesh)
-    gears: dict[str, Gear] = {}
-    for g in groups:
-        m = next((modules[n] for n in g if modules and n in modules), None)
-        cands = [m] if m is not None else MODULES
-        for mod in cands:
-            z = {n: 2 * radius[n] / mod for n in g}
-            if all(abs(v - round(v)) < 1e-6 and round(v) >= 8 for v in z.values()):
-                break
-        else:
-            if len(g) == 1:  # meshes with no spur gear (a non-circular pair's member): a toothless disc
-                warnings.append(f"gear {next(iter(g))}: no integer tooth count on modules {list(cands)} mm; "
-                                "made as a disc of its pitch radius plus one module")
-                continue
-            raise FabricationError(f"gears {', '.join(sorted(g))}: pitch radii {[round(radius[n], 4) for n in sorted(g)]} "
-                                   f"mm give no integer tooth count >= 8 on modules {list(cands)} mm")
-        for n in g:
-            gears[n] = Gear(n, radius[n], float(mod), int(round(z[n])))
-    # tooth phases: breadth-first along the meshes, a tooth of the first gear on its first contact
-    adj: dict[str, list[str]] = {}
-    for a, b in mesh:
-        adj.setdefault(a, []).append(b)
-        adj.setdefault(b, []).append(a)
-    done = set()
-    for start in gears:
-        if start in done:
-            continue
-        done.add(start)
-        queue = [start]
-        while queue:
-            a = queue.pop(0)
-            for b in adj.get(a, []):
-                if b in done:
-                    continue
-                ga, gb = gears[a], gears[b]
-                u = centre(b) - centre(a)
-                th = np.arctan2(u[1], u[0])
-                wa = states0[ci[a], 5] + ga.phase  # world angle of one of a's teeth
-                pa = 2 * np.pi / ga.teeth
-                delta = (wa - th) % pa  # a's nearest tooth lies delta past the contact line
-                wb = th + np.pi + np.pi / gb.teeth - delta * ga.teeth / gb.teeth
-                gb.phase = float(wb - states0[ci[b], 5])
-                done.add(b)
-                queue.append(b)
-    return gears, mesh, radius
-
-
-def _rot(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s], [s, c]])
-
-
-def _groups(names: list[str], pairs: list) -> list[set]:
-    """Connected groups of ``names`` under ``pairs`` (each name in exactly one group)."""
-    parent = {n: n for n in names}
-
-    def find(x):
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    for a, b in pairs:
-        parent[find(a)] = find(b)
-    out: dict[str, set] = {}
-    for n in names:
-        out.setdefault(find(n), set()).add(n)
-    return list(out.values())
 
 
 # ----- layering ----------------------------------------------------------------------------------
@@ -348,15 +232,17 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     (it is then not designed again).
 
     ``check_steps`` of the 72 motion phases are intersected exactly (evenly spaced, phase 0
-    first); ``walls`` overrides the automatic choice of support-wall slices; ``progress(msg)``
+    first); ``walls`` (slots: 0 below the layer stack, k between layers k-1 and k, m above it)
+    overrides the automatic choice of support walls and a character's ``[supports]``; ``progress(msg)``
     gets one line per stage. Raises ``InputError`` (bad file), ``FabricationError`` or
     ``LayeringInfeasible`` (exit 3, nothing written)."""
     from mechhw.design import layering, outlines, solver
     from mechhw.fab.export import fabrication_files
     from mechhw.fab.motion import placements
-    from mechhw.fab.parts import WallSpec, build_parts, layer_stack
-    from mechhw.fab.gears import spur_outline
-    from mechhw.fab.parts import GearShape, OutlineShape
+    from mechhw.fab.parts import build_parts, layer_stack
+    from mechhw.jobs.build_supports import body_plates, design_walls, swept_parts
+    from mechhw.fab.gear_plan import plan_gears
+    from mechhw.fab.parts import OutlineShape
     from mechhw.files.assembly import dump_assembly
     from mechhw.files.atomic import write_all
     from mechhw.render.build import layers_png, parts_gif
@@ -368,6 +254,11 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     sec: dict[str, float] = {}
     t0 = clock()
     src, polys, thick_in, modules, prof, n_mech = _load(path, log, design)
+    wall_source = ("<build_file>", "walls")
+    if walls is None and _is_character(path):
+        from mechhw.files.character import load_supports
+
+        walls, wall_source = load_supports(path), (str(path), "supports.walls")
     prof = profile or prof
     # a gap holds a pin's head under one layer and another pin's cap over the layer below, side by side in z
     gap = prof.head_height * 2 + prof.axial_clearance * 3
@@ -387,14 +278,10 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     polys_fixed = {n: polys.pop(n) for n in list(polys) if n in held}  # printed as plates above the stack
     tr = solver.simulate(asm, steps=STEPS)
     model = tr.model
-    gears, meshing, pitch = find_gears(asm, model, tr.states[0], modules, warnings)
-    gshapes = {n: GearShape(spur_outline(g.module, g.teeth, prof, phase=g.phase), "O") for n, g in gears.items()}
+    gp = plan_gears(asm, tr, prof, modules, warnings)  # spur and non-circular teeth, or discs
+    gears, meshing, pitch, tip = gp.gears, gp.meshing, gp.pitch, gp.tips
+    gshapes = dict(gp.shapes)
     gshapes.update({n: OutlineShape(v) for n, v in polys.items() if n not in gshapes})  # character parts
-    mod = {n: gears[n].module if n in gears else (modules or {}).get(n, MODULES[-1]) for n in pitch}
-    tip = {n: (asm.component(n).points["O"][:2], r + mod[n]) for n, r in pitch.items()}
-    for n in pitch:
-        if n not in gears:
-            gshapes[n] = GearShape(outlines.circle((0.0, 0.0), tip[n][1], 4 * outlines.SEGMENTS), "O")
     links = {c.name: outlines.link_outline(np.array([v[:2] for v in c.points.values()]), 2 * prof.link_radius)
              for c in asm.components if c.points and c.name not in tip and c.name not in polys}
     outl = outlines.component_outlines(model, width=2 * prof.link_radius, gears=tip, polygons={**links, **polys})
@@ -410,7 +297,7 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     pins += [(c.a.component, c.a.point, c.b.component, c.b.point) for c in asm.connections if isinstance(c, PointOnLine)]
     col = layering.collision_sets(tr, outl, clearance=clearance, pin_radius=prof.head_radius, meshing=meshing,
                                   pins=pins)
-    swept = _swept(col, tr, outl, every=3)
+    swept = swept_parts(col, tr, outl, every=3)
     inst, node_of = layer_instance(col, swept, meshing, prof.bearing_radius + prof.head_margin)
     res_nodes = layering.solve(inst)
     L = res_nodes.layers[node_of]
@@ -427,29 +314,20 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
         f"{'proven optimal' if res_nodes.optimal else 'not proven'} in {res_nodes.seconds:.2f} s")
 
     t = clock()
-    shaft_r = prof.bearing_radius + 0.5 * clearance
-    grid, plan = _supports(col, swept, zc, th, shaft_r, walls)
-    top = float(bottom[-1] + lt[-1])
-    specs = []
-    for k, wz in zip(plan.walls, plan.wall_z):
-        names = [s for s, on in plan.supported.items() if k in on]
-        xy = np.array([_shaft_xy(col, s) for s in names]).reshape(-1, 2)
-        if not len(xy):
-            continue
-        below = wz < top / 2
-        z = -prof.layer_gap - prof.link_thickness if below else top + prof.layer_gap
-        disc = outlines.circle((0, 0), prof.bearing_radius + prof.link_margin, 64)
-        hull = outlines.convex_hull((xy[:, None] + disc[None]).reshape(-1, 2))
-        specs.append(WallSpec("bottom" if below else "top", hull, z, prof.link_thickness, xy))
-    specs += _body_plates(src, polys_fixed, thick_in, specs, top, prof)
+    wp = design_walls(col, swept, asm, tr, pins, layers, thick, prof, clearance, walls, wall_source)
+    plan, specs = wp.plan, list(wp.specs)
+    bottom, lt = layer_stack(layers, thick, prof.layer_gap, wp.insert)
+    specs += body_plates(src, polys_fixed, thick_in, specs, float(bottom[-1] + lt[-1]), prof)
     for s in plan.unsupported:
-        warnings.append(f"support shaft '{s}' is unsupported: a moving part sweeps across it between its parts and every wall")
+        warnings.append(f"support shaft '{s}' is unsupported: {plan.why.get(s, 'no wall reaches it')}")
     sec["supports"] = clock() - t
-    log(f"supports: {len(specs)} wall(s), {len(plan.supported)} shaft(s) held, {len(plan.unsupported)} unsupported")
+    log(f"supports: {len(plan.walls)} wall slot(s) {plan.walls} ({sum(0 < k < res_nodes.count for k in plan.walls)} "
+        f"between layers), {len(plan.supported)} shaft(s) held, {len(plan.unsupported)} unsupported")
 
     t = clock()
     fixed = tuple(n for n in model.comp_names if n not in layers)
-    parts = build_parts(asm, layers, prof, shapes=gshapes, thickness=thick, walls=specs, trajectory=tr, skip=fixed)
+    parts = build_parts(asm, layers, prof, shapes=gshapes, thickness=thick, walls=specs, trajectory=tr, skip=fixed,
+                        insert=wp.insert)
     warnings += parts.warnings
     ks = np.arange(0, STEPS, STEPS // MOTION_STEPS)
     place = placements(parts, list(model.comp_names), tr.states[ks])
@@ -489,77 +367,15 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     return res
 
 
-def _swept(col, tr, outl, every: int = 3):
-    """Swept areas of the layered parts from every ``every``-th sample, each grown by half the
-    farthest any vertex moves in ``every`` samples (at most ``every`` times the one-step pad)."""
-    from mechhw.design import support
-
-    sub = dataclasses.replace(tr, states=tr.states[::every], phases=tr.phases[::every])
-    return support.swept_areas(dataclasses.replace(col, pad=col.pad * every), sub, outl)
-
-
-def _supports(col, swept, z: np.ndarray, thickness: np.ndarray, shaft_radius: float, walls=None):
-    """Voxel grid (1 mm) and support plan: shafts are ``col.shafts`` grouped by axis; walls are
-    the free slices below and above the stack that hold some shaft (or exactly ``walls``)."""
-    from mechhw.design import support
-
-    by_xy: dict = {}
-    for name, k, xy in col.shafts:
-        key = tuple(np.round(np.asarray(xy, float) * 1e6).astype(np.int64))
-        e = by_xy.setdefault(key, ([], [], np.asarray(xy, float)))
-        e[0].append(name)
-        e[1].append(k)
-    shafts = [support.Shaft(" + ".join(n), xy, sorted(set(ks)), shaft_radius) for n, ks, xy in by_xy.values()]
-    zlo, zhi = z - thickness / 2, z + thickness / 2
-    grid = support.voxelize(swept, zlo, zhi, 1.0, extra_xy=np.array([s.xy for s in shafts]).reshape(-1, 2))
-    if walls is None:
-        nz = grid.shape[2]
-        reach = [support.reachable(grid, s) for s in shafts]
-        walls = [k for k in (0, nz - 1) if any(k in r for r in reach)]
-    return grid, support.plan(grid, shafts, walls)
-
-
 def _fixed_names(asm: Assembly) -> list[str]:
     """Components held fixed (not on a shaft): the ground, a character's body."""
     return [c.component for c in asm.all_connections() if isinstance(c, Fixed) and not c.free_phase]
-
-
-def _body_plates(src: Assembly, polys: dict, thick: dict, walls: list, top: float, prof) -> list:
-    """A fixed character part (the body) as a plate above the stack and its top wall, with a
-    bearing for every shaft that the top wall holds and that lies inside its outline."""
-    from mechhw.fab.motion import pose_matrices
-    from mechhw.fab.parts import WallSpec
-
-    shapely = require("shapely", "sat")
-    out = []
-    up = [w for w in walls if w.name == "top"]
-    z = (up[0].z + up[0].thickness if up else top) + prof.layer_gap
-    for n, v in polys.items():
-        c = src.component(n)
-        P = pose_matrices(np.concatenate([c.position, c.euler]))
-        world = v @ P[:2, :2].T + P[:2, 3]
-        ring = shapely.Polygon(world)
-        held = [xy for w in up for xy in np.asarray(w.bearings, float)
-                if ring.buffer(-(prof.bearing_radius + prof.min_wall)).contains(shapely.Point(xy))]
-        t = float(thick.get(n, prof.link_thickness))
-        out.append(WallSpec(n, world, z, t, np.array(held).reshape(-1, 2)))
-        z += t + prof.layer_gap
-    return out
 
 
 def _shift(old, new) -> np.ndarray:
     """(2,) mm: how far ``grounded_to_shafts`` moved a component's local origin (old minus new points)."""
     k = next(iter(old.points), None)
     return (old.points[k] - new.points[k])[:2] if k is not None else np.zeros(2)
-
-
-def _shaft_xy(col, name: str) -> np.ndarray:
-    """World xy (2,) of the support shaft ``name`` ("a + b" names of ``col.shafts`` joined)."""
-    first = name.split(" + ")[0]
-    for n, _, xy in col.shafts:
-        if n == first:
-            return np.asarray(xy, float)
-    raise KeyError(name)
 
 
 def _span(label: str, layers: dict) -> list[int]:

@@ -115,15 +115,21 @@ def servo_runs(drv, cfg: DeviceConfig, rpms, rev: float = 1.25, progress=None):
 
 
 def calibrate(device, design=None, out=None, rpms=(12.0, 24.0, 36.0), zero_here: bool = False,
-              progress=None) -> Calibration:
-    """Calibrate ``device`` (a device file or DeviceConfig); write ``out`` (CAL.toml) atomically."""
+              progress=None, clock=None) -> Calibration:
+    """Calibrate ``device`` (a device file or DeviceConfig); write ``out`` (CAL.toml) atomically.
+
+    ``clock``: the servo driver's clock (``now()`` s, ``sleep(s)``; default the wall clock).
+    A ``drivers.base.VirtualClock`` with ``port = "sim"`` runs driver and simulated servo in
+    simulated time: no waiting, and the same figures on an idle or a busy host. A stepper
+    (firmware under simavr) always runs on the wall clock and refuses one.
+    """
     from mechhw.jobs.drive import open_device
 
     cfg = device if isinstance(device, DeviceConfig) else load_device_config(device)
     if cfg.kind == "stepper":
         from mechhw.calib.stepper import calibrate_stepper
 
-        cal = calibrate_stepper(cfg, progress=progress)
+        cal = calibrate_stepper(cfg, progress=progress, clock=clock, design=design)
     else:
         if design is None and not zero_here:
             raise InputError("--design", "", "a servo is calibrated against a design's known load: give --design")
@@ -134,7 +140,7 @@ def calibrate(device, design=None, out=None, rpms=(12.0, 24.0, 36.0), zero_here:
             from mechhw.files.assembly import load_assembly
 
             traj = simulate(load_assembly(design), steps=360)
-        with open_device(cfg, traj, design) as drv:
+        with open_device(cfg, traj, design, clock=clock) as drv:
             ident = device_identity(drv)
             drv.enable()
             if zero_here:

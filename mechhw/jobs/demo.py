@@ -64,7 +64,7 @@ def run(out, clock=time.perf_counter) -> int:
         write_bytes(d / "run.png", run_plot(res))
         print("  " + res.summary() + f", plot {d / 'run.png'}")
     with stage(f"design and build the character {BUILD.stem} into printable parts, then drive it on the "
-               "simulated servo"):
+               "simulated servo turning its MuJoCo model"):
         from mechhw.jobs.build import build_file
 
         b = out / "build"
@@ -72,10 +72,9 @@ def run(out, clock=time.perf_counter) -> int:
         print("  " + res.summary())
         print(f"  report {b / 'report.md'}, parts in {b / 'parts'}/, motion {b / 'motion.csv'}, "
               f"animation {b / 'animation.gif'}")
-        # the servo simulator turns the built design's own simulated crank load (solver + virtual work)
-        loaded = config_from_dict({**_SERVO, "options": {**_SERVO["options"], "load": str((b / "design.toml").resolve())}},
-                                  "<demo>")
-        run = drive(b / "design.toml", loaded, rpm=BUILD_RPM, cycles=1, log=b / "drive" / "run.csv",
+        # as for the four-bar, the servo simulator turns the built design's MuJoCo model
+        # (export.world_for_design: its gear train as joint couplings, its loops closed by connect)
+        run = drive(b / "design.toml", servo, rpm=BUILD_RPM, cycles=1, log=b / "drive" / "run.csv",
                     cal=d / "cal.toml")
         write_bytes(b / "drive" / "run.png", run_plot(run))
         print("  " + run.summary() + f", plot {b / 'drive' / 'run.png'}")

@@ -8,8 +8,8 @@ motion against the torque the device measured.
 
 This module is where the design meets the drivers: ``open_device`` hands a simulated
 servo its crank load (built here from the design, ``design_load``) and the stepper its
-rest-to-rest move (the design's trapezoid, ``move_profile``), so the drivers never import
-the design.
+rest-to-rest move (the design's trapezoid, ``move_profile``) and, simulated, the design's
+MuJoCo model (``sim.stepper_crank``), so the drivers never import the design.
 """
 
 from __future__ import annotations
@@ -206,15 +206,22 @@ def open_device(cfg: DeviceConfig, traj: Trajectory | None = None, design=None, 
     A simulated Dynamixel turns ``options.load`` if the device file names one, else the
     design file ``design`` exported to MuJoCo (``export.world_for_design``: an independent
     physics world) when mujoco is installed, else the design's own load (``traj``); a
-    stepper gets the design's rest-to-rest move. ``clock`` (a Dynamixel only): the
-    driver's clock, e.g. ``drivers.base.VirtualClock`` to run a simulated one in simulated time.
+    stepper gets the design's rest-to-rest move and, simulated with ``[sim]
+    pull_out_torque_Nm``, turns ``design``'s MuJoCo model (``sim.stepper_crank``).
+    ``clock`` (a Dynamixel only; a stepper refuses one, ValueError): the driver's clock, e.g.
+    ``drivers.base.VirtualClock`` to run a simulated one in simulated time.
     """
     kw: dict = {} if clock is None else {"clock": clock}
+    if cfg.kind == "stepper" and clock is not None:
+        raise ValueError(f"{cfg.name}: the stepper's firmware runs under simavr in real time; it takes no clock")
     if cfg.kind == "stepper":
         kw["move_profile"] = move_profile
-        if transport.is_sim(cfg.port) and traj is not None and cfg.sim.get("pull_out_torque_Nm"):
-            dyn = sc.Dynamics1D(traj)  # the crank's load table (phase k/N), for missed steps
-            kw["plant"] = (dyn.G, 0.5 * dyn.dM)
+        if transport.is_sim(cfg.port) and design is not None and cfg.sim.get("pull_out_torque_Nm"):
+            from mechhw.jobs.sim import stepper_crank
+
+            # the motor turns the design's MuJoCo model (the harness reads the MJCF as it starts)
+            with stepper_crank(design, options_for(cfg).sim_crank_start) as crank:
+                return open_driver(cfg, plant=crank, **kw)
     if cfg.kind == "dynamixel" and transport.is_sim(cfg.port):
         o = options_for(cfg)
         if o.load is not None:
@@ -231,11 +238,13 @@ def open_device(cfg: DeviceConfig, traj: Trajectory | None = None, design=None, 
 
 
 def drive(design, device, rpm: float | None = None, kind: str = "constant", cycles: float = 1.0,
-          log=None, profile=None, cal=None) -> DriveResult:
+          log=None, profile=None, cal=None, clock=None) -> DriveResult:
     """Simulate ``design`` (an assembly TOML), plan a schedule and run it on ``device``.
 
     A simulated device (``port = "sim"``) without its own load turns the design's
-    predicted load, so the whole loop runs without hardware.
+    predicted load, so the whole loop runs without hardware. ``clock``: the servo driver's
+    clock (default the wall clock; ``drivers.base.VirtualClock`` runs a simulated one in
+    simulated time, see ``open_device``).
     """
     design = Path(design)
     cfg = device if isinstance(device, DeviceConfig) else load_device_config(device)
@@ -250,7 +259,7 @@ def drive(design, device, rpm: float | None = None, kind: str = "constant", cycl
     log = Path(log) if log else None
     if log:
         log.parent.mkdir(parents=True, exist_ok=True)
-    with open_device(cfg, traj, design) as drv:
+    with open_device(cfg, traj, design, clock=clock) as drv:
         drv.enable()
         samples = drv.run_schedule(schedule, log)
     t = np.array([s[0] for s in samples])

@@ -30,7 +30,8 @@ class TorqueCheck:
     phases: np.ndarray
     mujoco_Nm: np.ndarray
     mechhw_Nm: np.ndarray
-    loop_error_m: float  # largest loop residual after one turn held at rpm
+    loop_error_m: float  # largest loop residual (connect, weld) after one turn held at rpm
+    coupling_error_rad: float = 0.0  # largest gear-coupling residual then
 
     @property
     def peak_Nm(self) -> float:
@@ -47,7 +48,8 @@ class TorqueCheck:
     def summary(self) -> str:
         return (f"torque check at {self.rpm:g} rpm: MuJoCo vs mechhw max deviation {self.max_dev_Nm:.3g} N m "
                 f"({100 * self.max_dev_Nm / max(self.peak_Nm, 1e-300):.3g} % of the {self.peak_Nm:.4g} N m peak); "
-                f"loop closure {self.loop_error_m * 1e6:.3g} um")
+                f"loop closure {self.loop_error_m * 1e6:.3g} um, "
+                f"gear couplings {self.coupling_error_rad * 1e6:.3g} urad")
 
 
 @dataclasses.dataclass
@@ -60,7 +62,8 @@ class ExportResult:
     def summary(self) -> str:
         m = self.model
         s = (f"{self.name}: crank joint {m.crank_joint}, {sum(len(v) for v in m.joints.values())} joint(s), "
-             f"{len(m.loops)} loop closure(s), {len(m.couplings)} gear coupling(s); wrote {self.out}")
+             f"{len(m.loops)} loop closure(s), {len(m.couplings)} gear coupling(s)"
+             + (f" ({len(m.noncircular)} non-circular)" if m.noncircular else "") + f"; wrote {self.out}")
         if m.floored_mass:
             s += f"\nmassless parts given {MjcfOptions().min_mass * 1e6:g} mg: {', '.join(m.floored_mass)}"
         if self.check is not None:
@@ -81,7 +84,7 @@ def torque_check(asm, model: MjcfModel, rpm: float, steps: int = 360) -> TorqueC
     ours = driver_torque(simulate(asm, t), rpm)
     tau_mj = tau_mj * np.sign(r)  # MuJoCo's along the joint's +z, mechhw's along the driver's rotation
     world.track(rpm * r, 60.0 / abs(rpm * r))
-    return TorqueCheck(rpm, t, tau_mj, ours, world.loop_error())
+    return TorqueCheck(rpm, t, tau_mj, ours, *world.closure_error())
 
 
 def export_mjcf(path, out, check_rpm: float | None = None) -> ExportResult:

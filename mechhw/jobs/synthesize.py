@@ -84,6 +84,22 @@ def _snap(res: SynthesisResult, module: float, time_limit: float) -> dict | None
             "max_mm": dict(zip(("optimized", "snapped", "reoptimized"), sc.max_error))}
 
 
+def _type_names(types) -> list[str]:
+    """--types entries (comma- or space-separated) as type names: a mechanism-type file
+    (``*.toml``) stands for the type it defines, looked up in the database by that name."""
+    from mechhw.files.mechanism_type import type_from_text
+    from mechhw.files.toml import read_text
+
+    out = []
+    for entry in types:
+        for t in (x.strip() for x in str(entry).split(",")):
+            if t.endswith(".toml"):
+                out.append(type_from_text(read_text(t), t).name)
+            elif t:
+                out.append(t)
+    return out
+
+
 DEFAULT_GEARBOX_SPANS = 4.0  # without --gearbox: candidates whose placed extent fits a square this many spans wide
 
 
@@ -120,6 +136,7 @@ def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=N
         gearbox = (DEFAULT_GEARBOX_SPANS * span, DEFAULT_GEARBOX_SPANS * span)
     db = dbfile.load_database(db_path) if db_path else dbfile.default_database()
     if types:
+        types = _type_names(types)
         try:
             db.select([mech.ALIASES.get(t, t) for t in types])
         except KeyError as e:
@@ -154,7 +171,8 @@ def synthesize_file(path, out, types=None, top: int = 5, gearbox=None, db_path=N
         else:
             written.name = f"synthesized_{res.best.type}_timed"
             phases = np.asarray(tgt.phases, float) % 1.0
-            err = np.linalg.norm(simulate(written, phases).marker("P")[:, :2] - tgt.points, axis=1)
+            err = np.linalg.norm(simulate(written, phases).marker(mech.get(res.best.type).marker)[:, :2] - tgt.points,
+                                 axis=1)
             pair_info = {"teeth": tp.teeth, "module_mm": tp.module, "distance_mm": tp.pair.distance,
                          "direction": tp.direction, "phi0_rev": tp.phi0, "t0_rev": tp.t0,
                          "profile": {"input": [float(x) for x in tp.profile.samples[0]],

@@ -1,4 +1,8 @@
-"""`mechhw calib` on the simulated XM430 turning the MuJoCo world, with known [sim] imperfections."""
+"""`mechhw calib` on the simulated XM430 turning the MuJoCo world, with known [sim] imperfections.
+
+Driver and simulated servo run on one ``VirtualClock``: the calibration's runs take simulated
+time only, so the recovered figures are the same on an idle and on a loaded machine.
+"""
 
 from pathlib import Path
 
@@ -7,6 +11,7 @@ import pytest
 pytest.importorskip("dynamixel_sdk")
 pytest.importorskip("mujoco")
 
+from mechhw.drivers.base import VirtualClock  # noqa: E402
 from mechhw.files.calibration import load_calibration  # noqa: E402
 from mechhw.files.toml import read_toml  # noqa: E402
 from mechhw.jobs.calib import calibrate  # noqa: E402
@@ -23,7 +28,7 @@ TRUTH = {"zero_offset_deg": 7.5, "backlash_deg": 1.0, "torque_constant_Nm_per_A"
 def calibrated(tmp_path_factory):
     d = tmp_path_factory.mktemp("calib")
     dev = device_file(d / "dev.toml", TRUTH)
-    cal = calibrate(dev, CRANK, d / "CAL.toml")
+    cal = calibrate(dev, CRANK, d / "CAL.toml", clock=VirtualClock())
     return d, dev, cal
 
 

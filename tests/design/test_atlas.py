@@ -90,3 +90,23 @@ def test_cli_db_build_on_a_scheduler_address(tmp_path, client):
                  "--shards", "2", "--seed", "4", "--out", str(out)]) == 0
     ref = atlas.build_atlas([TYPES[0]], max_per_type=30, seed=4, shards=2)
     _same(FD.load_database(out), ref)
+
+
+def test_a_file_defined_type_on_the_cluster_equals_the_plain_build(tmp_path, client):
+    """A mechanism-type file explored in two shards on the cluster: the same database as the
+    same tasks run here, and its text stored for the rebuild."""
+    from pathlib import Path
+
+    from mechhw.cli import main
+    from mechhw.files import database as FD
+    from mechhw.files.mechanism_type import load_type
+
+    path = Path(__file__).resolve().parents[2] / "configs" / "mechanisms" / "stephenson_sixbar.toml"
+    out = tmp_path / "db.npz"
+    assert main(["db", "build", "--types", f"{TYPES[0]},{path}", "--max-per-type", "40", "--scheduler",
+                 client.scheduler.address, "--shards", "2", "--seed", "6", "--out", str(out)]) == 0
+    ref = atlas.build_atlas([TYPES[0], load_type(path)], max_per_type=40, seed=6, shards=2)
+    got = FD.load_database(out)
+    _same(got, ref)
+    assert got.count("stephenson_sixbar") == 40
+    assert got.definitions["stephenson_sixbar"].source == path.read_text()

@@ -1,8 +1,9 @@
 """Motion database (paper Sec. 4.1): exploration, Poisson-disk property, storage, query, gear box.
 
-Independent truths: the solver (not the closed-form traces) for the stored curves, brute-force
-exact metric distances (``curves.squared_differences``) for the rejection test, known
-similarity transforms for the alignment, the mechanisms' own checks for feasibility.
+Independent truths: the solver (not the general path the exploration runs) for the stored
+curves, brute-force exact metric distances (``curves.squared_differences``) for the rejection
+test, known similarity transforms for the alignment, the mechanisms' hand-written checks for
+feasibility, and the closed-form traces (the oracles of the general path).
 """
 
 import numpy as np
@@ -12,6 +13,7 @@ from mechhw.design import curves as cv
 from mechhw.design import database as D
 from mechhw.files import database as FD
 from mechhw.design import mechanisms as M
+from mechhw.design import types as ty
 from mechhw.design.metric import default_metric
 from mechhw.design.model import compile_batch
 from mechhw.design.solver import solve
@@ -27,7 +29,7 @@ def db():
 
 @pytest.mark.parametrize("name", M.DATABASE_TYPES)
 def test_closed_form_trace_matches_solver(name):
-    """The exploration uses the types' closed-form traces: check them against the solver."""
+    """The closed-form traces (the oracles of the general path the exploration uses) against the solver."""
     mt = M.get(name)
     P = mt.sample(np.random.default_rng(3), 12)
     t = np.arange(48) / 48
@@ -53,7 +55,7 @@ def test_exploration_is_poisson_disk_and_skips_infeasible():
     assert s.accepted == 150
     assert s.infeasible > 0  # random five-bars often cannot close: they were skipped, no crash
     assert s.probes == s.infeasible + s.rejected + s.accepted
-    assert all(r is None for r in mt.check_batch(s.params))  # only feasible ones stored
+    assert all(r is None for r in mt.check_batch(s.params))  # only feasible ones stored (the hand-written check)
     # stored curves are what the solver traces for the stored parameters
     res = solve(compile_batch([mt.build(p) for p in s.params[:20]]), np.arange(D.N_TRACE) / D.N_TRACE,
                 check_rank=False)
@@ -72,7 +74,7 @@ def test_unclosable_traces_are_masked():
     bad = mt.params(distance=80.0, link1=10.0, link2=10.0, crank1=3.0, crank2=3.0)
     good = mt.default
     assert mt.check(bad) is not None and mt.check(good) is None
-    _, ok = D._trace_curves(mt, np.array([bad, good]), 32)
+    _, ok = D._trace_curves(ty.builtin("geared_fivebar_r-1"), np.array([bad, good]), 32)
     np.testing.assert_array_equal(ok, [False, True])
 
 
@@ -244,3 +246,61 @@ def test_kd_tree_nearest_equals_the_brute_force_top_k():
         assert np.all(lb >= cv.lower_bounds(q, d, W) - 1e-12)
         np.testing.assert_allclose(dist, np.sort(full)[:5], rtol=1e-9)
         np.testing.assert_array_equal(np.sort(idx), np.sort(np.argsort(full)[:5]))
+
+
+# ----- the indexed rejection test (disk_index) --------------------------------------------------------------
+def _exact_close(a, b, r):
+    """Brute force: (len(a), len(b)) exact metric distance < r, every pair by ``curves.squared_differences``."""
+    ia, ib = np.meshgrid(np.arange(len(a)), np.arange(len(b)), indexing="ij")
+    d2 = cv.squared_differences(a[ia.ravel()], b[ib.ravel()]) @ W
+    return (np.sqrt(d2) < r).reshape(len(a), len(b))
+
+
+def _descriptors(name, n, seed):
+    mt = M.get(name)
+    c = mt.trace_batch(mt.sample(np.random.default_rng(seed), n), np.arange(96) / 96)[..., :2]
+    return cv.describe(c, np.zeros(2))
+
+
+def test_disk_index_finds_every_stored_curve_within_the_radius():
+    """Tree part (older curves) plus linear buffer (newest) against brute-force exact distances,
+    at radii from sparse to dense hits; and the gathered pair test against close_pairs bit for bit."""
+    from mechhw.design.disk_index import DiskIndex, close_gathered
+
+    stored, probes = _descriptors("geared_fivebar_r-1", 300, 0), _descriptors("geared_fivebar_r-1", 80, 1)
+    for r in (0.3, 0.6, 1.2):
+        truth = _exact_close(probes, stored, r)
+        ix = DiskIndex(W, r, buffer=100)
+        for s in range(0, 300, 70):  # 70 at a time: the tree rebuilt at 140 and 280, a buffer beside it
+            ix.add(stored[s:s + 70])
+        assert ix.rebuilds == 2 and ix.n_tree == 280 and len(ix) == 300
+        got = ix.close_any(probes)
+        np.testing.assert_array_equal(got, truth.any(axis=1))
+        assert 0 < got.sum() < len(probes) or r == 1.2
+        i, j = np.nonzero(np.ones((80, 300), bool))
+        np.testing.assert_array_equal(close_gathered(probes, ix.stored, i, j, W, r).reshape(80, 300),
+                                      D.close_pairs(probes, stored, W, r))
+    # empty index: nothing is close
+    assert not DiskIndex(W, 0.3).close_any(probes).any()
+
+
+@pytest.mark.parametrize("radius", [D.DEFAULT_RADIUS, D.DEFAULT_RADIUS / 2])
+def test_indexed_exploration_accepts_what_the_linear_test_accepts(radius):
+    """Same seed, same box: the k-d tree index (small buffer, so the tree serves most of the
+    run) accepts exactly the probes the linear test accepts, to saturation of a small box;
+    and no two stored curves are closer than the radius (brute force over all pairs)."""
+    mt = M.get("fourbar")
+    lo = mt.default - 0.04 * (mt.upper - mt.lower)
+    hi = mt.default + 0.04 * (mt.upper - mt.lower)
+    kw = dict(max_curves=None, seed=2, radius=radius, lower=lo, upper=hi, patience=3 * 384)
+    lin = D.explore("fourbar", index_buffer=None, **kw)
+    idx = D.explore("fourbar", index_buffer=48, **kw)
+    assert idx.saturated and lin.saturated
+    assert idx.accepted > 150  # the tree was rebuilt several times
+    np.testing.assert_array_equal(idx.params, lin.params)
+    np.testing.assert_array_equal(idx.curves, lin.curves)
+    assert (idx.probes, idx.infeasible, idx.rejected, idx.batches) == (lin.probes, lin.infeasible, lin.rejected,
+                                                                      lin.batches)
+    d = cv.describe(idx.curves, np.zeros(2))
+    ia, ib = np.triu_indices(len(d), 1)
+    assert np.sqrt(cv.squared_differences(d[ia], d[ib]) @ W).min() >= radius

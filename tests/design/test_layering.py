@@ -69,6 +69,39 @@ def test_sat_matches_brute_force(method):
     assert 0 < infeasible < 60  # both outcomes exercised
 
 
+def test_encoding_accepts_exactly_the_valid_assignments():
+    # every assignment of small random instances, with the distances set exactly: the hard
+    # clauses (order, parity and all) hold iff the brute-force constraint check passes, and
+    # the true distance literals count the pin length
+    from pysat.solvers import Solver
+
+    rng = np.random.default_rng(11)
+    for _ in range(12):
+        inst = random_instance(rng, int(rng.integers(2, 5)))
+        for m in (1, 2, 3):
+            enc = L.Encoding(inst, m)
+            with Solver(name="glucose4", bootstrap_with=enc.hard()) as s:
+                for A in itertools.product(range(m), repeat=inst.n):
+                    A = np.array(A, int)
+                    lits = [int(v) if A[i] >= k else -int(v) for i in range(inst.n) for k, v in
+                            zip(range(1, m), enc.x[i, 1:m])]
+                    d = np.abs(A[inst.pin_a] - A[inst.pin_b]) if len(inst.pin_a) else np.zeros(0, int)
+                    lits += [int(v) if d[q] >= j + 1 else -int(v) for q in range(len(d)) for j, v in enumerate(enc.e[q])]
+                    valid = not L.check(inst, A)
+                    assert s.solve(assumptions=lits) == valid, (A.tolist(), m)
+                    if valid:
+                        assert (np.asarray(s.get_model())[enc.e.ravel() - 1] > 0).sum() == L.pin_length(inst, A)
+
+
+def test_odd_cycle_of_pins_costs_one_more_than_its_length():
+    # a 5-cycle, each pin joining colliding neighbours: 3 layers (odd cycle), and the lengths
+    # round a cycle sum to an even number >= 5, so the optimum is 6 (0,1,0,1,2 reaches it)
+    names = [f"r{i}" for i in range(5)]
+    ring = [(names[i], names[(i + 1) % 5]) for i in range(5)]
+    r = L.solve(L.Instance.from_names(names, ring, [(a, b, []) for a, b in ring]))
+    assert (r.count, r.pin_length, r.optimal) == (3, 6, True)
+
+
 def test_cyclic_crossing_is_infeasible():
     inst = L.Instance.from_names(["a", "b", "c"], [], [("a", "b", ["c"]), ("b", "c", ["a"]), ("a", "c", ["b"])])
     assert brute(inst) is None

@@ -132,6 +132,8 @@ def _fourbar_data():
     (lambda d: d["parameters"]["crank"].update(bounds=[30, 3]), "parameters.crank.bounds"),
     (lambda d: d["parameters"]["crank"].update(length=["crank.A", "rocker.C"]), "parameters"),
     (lambda d: d["type"].update(colour="red"), "type.colour"),
+    (lambda d: d["type"].update(min_transmission=95), "type.min_transmission"),
+    (lambda d: d["type"].update(min_slot="5 mm"), "type.min_slot"),
     (lambda d: d.pop("type"), "type"),
 ])
 def test_bad_type_files_name_the_field(edit, field):

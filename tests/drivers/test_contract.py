@@ -91,3 +91,19 @@ def test_driver_contract(path):
     drv.close()  # a second close is a no-op
     with pytest.raises(DeviceError, match=cfg.name):
         drv.telemetry()
+
+
+def test_a_simulated_clock_is_refused_where_time_is_real():
+    """A VirtualClock drives simulated time only: a Dynamixel on a real port refuses it (the
+    device file's port named), and a stepper refuses any clock (simavr runs in real time);
+    both before anything is opened."""
+    pytest.importorskip("dynamixel_sdk")
+    from mechhw.drivers.dynamixel import DynamixelDriver
+    from mechhw.errors import InputError
+
+    cfg = load_device_config(ROOT / "configs" / "devices" / "xm430-usb.toml")
+    with pytest.raises(InputError, match=r"xm430-usb\.toml: port: .*sim"):
+        DynamixelDriver(cfg, clock=VirtualClock())
+    stepper = load_device_config(ROOT / "configs" / "devices" / "sim-stepper.toml")
+    with pytest.raises(ValueError, match="simavr"):
+        open_device(stepper, clock=VirtualClock())

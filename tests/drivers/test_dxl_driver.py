@@ -7,7 +7,6 @@ real time, as a real adapter would.
 """
 
 import csv
-import time
 import types
 from pathlib import Path
 
@@ -237,6 +236,28 @@ def test_follows_30_rpm_schedule(sim_driver, tmp_path):
     assert abs(servo.get("Present Velocity")) <= 1 and servo.get("Bus Watchdog") == 0
 
 
+def _busy_host(k: int) -> None:
+    """CPU work standing in for a stalled host (no clock involved): about k ms here."""
+    sum(i * i for i in range(20_000 * k))
+
+
+def test_simulated_time_does_not_depend_on_how_busy_the_host_is():
+    """On a VirtualClock the host's stalls cost no simulated time: the same schedule run with
+    the host busy between ticks gives the very same samples, bit for bit."""
+    runs = []
+    for busy in (False, True):
+        d = virtual_driver()
+        try:
+            sched = ramp_schedule(v=0.5, a=1.0, duration=1.0, start=d.telemetry().phase)
+            stall = (lambda t, s: _busy_host(3)) if busy else None
+            runs.append([(t, c, s.time_s, s.phase, s.velocity_rps, s.torque_Nm)
+                         for t, c, s in d.run_schedule(sched, on_sample=stall)])
+        finally:
+            d.close()
+    assert len(runs[0]) == 101  # every 10 ms tick of the 1 s, both ends included
+    assert runs[0] == runs[1]
+
+
 def test_move_to_and_home(sim_driver):
     sim_driver.move_to(0.3, 0.5)
     assert sim_driver.telemetry().phase == pytest.approx(0.3, abs=2 * TOL_REV)
@@ -370,10 +391,11 @@ def test_port_vanishing_mid_run_is_port_lost_and_watchdog_stops_servo(proxied):
 
     with pytest.raises(PortLost, match="sim-test"):
         d.run_schedule(ramp_schedule(duration=3.0), on_sample=pull)
-    # the host can no longer reach the servo; its bus watchdog (200 ms) stops it. The pty
-    # server steps the physics when its thread runs: bring it to now however busy the host is
-    time.sleep(0.5)
-    servo.advance(time.monotonic())
+    # the host can no longer reach the servo; its bus watchdog (200 ms) stops it. Stop the
+    # pty server's thread (nothing reaches the servo any more), then step its physics 0.5 s
+    # on from its own last instant: no waiting, and the same however busy the host is
+    srv.close()
+    servo.advance(servo.t + 0.5)
     assert servo.get("Bus Watchdog") == 255
     assert abs(servo.get("Present Velocity")) <= 1
 

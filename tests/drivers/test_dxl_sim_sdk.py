@@ -4,9 +4,16 @@ The servos are served by `mechhw sim dxl` in its own process, as users run it: t
 busy-polls its port, and a simulator thread in this process would wait for the GIL. Two
 tests that need a bus of their own and time nothing use the in-process direct link on a
 simulated clock instead (the SDK's unmodified PacketHandler, mechhw's PortHandler).
+
+The server runs on the wall clock in its own process, so real time cannot be avoided here:
+the few short sleeps give its physics at least that much time before a check (a busy host
+only lengthens them, and no check depends on an upper bound); a reply that came too late
+for the SDK's timeout is waited for on the port (``drain_late_reply``) before the retry,
+and those waits and the number of retries scale with the machine's load (``load_factor``).
 """
 
 import math
+import select
 import time
 
 import pytest
@@ -49,8 +56,7 @@ class RetryingPacketHandler:
                 result = out[1] if name.startswith(("read", "ping")) else out[0]
                 if result not in (sdk.COMM_RX_TIMEOUT, sdk.COMM_RX_CORRUPT):
                     return out
-                time.sleep(0.1)  # let the late reply arrive, then drop it
-                args[0].clearPort()
+                drain_late_reply(args[0])
             return out
 
         return call
@@ -62,9 +68,25 @@ def group_txrx(group, port):
         result = group.txRxPacket()
         if result not in (sdk.COMM_RX_TIMEOUT, sdk.COMM_RX_CORRUPT):
             return result
-        time.sleep(0.1)
-        port.clearPort()
+        drain_late_reply(port)
     return result
+
+
+def drain_late_reply(port):
+    """After a timed-out request: wait for its late reply and drop it, so that the retry's
+    reply is the next one read (a late reply read in its place is a stale packet, which the
+    SDK's readers would take for the answer).
+
+    The server answers every request these retries make, so the reply does come: this waits
+    on the port's descriptor for its first byte (up to 2 s x the load), then reads on until
+    the line has been quiet for 10 ms x the load.
+    """
+    fd = port.ser.fileno()
+    wait = 2.0 * load_factor()
+    while select.select([fd], [], [], wait)[0]:
+        port.ser.read(max(1, port.ser.in_waiting))
+        wait = 0.01 * load_factor()
+    port.clearPort()
 
 
 def open_port(path):

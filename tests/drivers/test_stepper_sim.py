@@ -19,6 +19,7 @@ from mechhw.drivers.base import DeviceConfig
 from mechhw.drivers.sim.stepper_sim import StepperSim
 from mechhw.drivers.stepper import StepperDriver
 from mechhw.errors import DeviceError, DeviceFault, PortLost
+from mechhw.firmware import protocol as P
 from mechhw.jobs.drive import move_profile
 from mechhw.files.device import load_device_config, options_for
 from tests.fakes.faulty_serial import FaultySerial
@@ -60,6 +61,10 @@ def test_home_then_move_matches_the_pins(drv):
     drv.move_to(0.5)
     s = drv.sim.stats()
     tel = drv.telemetry()
+    # the ramp's segments fit the queue whole and went out six to a frame (the queue never had
+    # fewer than six free)
+    segs = drv.last_run["segments"]
+    assert 40 < segs <= P.QUEUE_SIZE - P.SEGMENTS_PER_FRAME and drv.last_run["queue_frames"] == -(-segs // P.SEGMENTS_PER_FRAME)
     assert tel.phase == pytest.approx(0.5, abs=1e-9)
     assert tel.extra["position_steps"] == s["position"] - 2400 == USTEPS // 2
     assert s["crank_rev"] == pytest.approx(1.5, abs=1e-9)
@@ -90,11 +95,11 @@ def test_timed_constant_speed_run(drv, tmp_path):
     assert rows[-1]["missed"] == "0"
 
 
-# Real time under simavr. About one full-suite run in two has failed here ("no valid reply
-# after 13 tries"), never when run alone; the cause is not found yet (issue 7's note), so a failure
-# is retried on a fresh simulator, and every assertion stays exact.
-@pytest.mark.flaky(reruns=2)
 def test_retransmission_through_a_lossy_link_keeps_the_exact_count():
+    # This once failed about one full-suite run in two ("no valid reply to command 0x03 after
+    # 13 tries"): the host's decoder hunted for 0x7E after damage, found one inside the reply,
+    # and since every resend brings back the same cached reply, it stayed out of step with all
+    # of them (tests/firmware/test_protocol_tables.py replays a reply captured then).
     require_toolchain()
     with StepperSim() as sim:
         raw = serial.serial_for_url(sim.port, baudrate=250000, timeout=0.002)

@@ -136,3 +136,67 @@ def test_link_gives_up_after_retries_naming_the_total_wait():
     with pytest.raises(DeviceTimeout, match=r"deaf: no valid reply to command 0x.. after 3 tries in 14 ms"):
         link.transact(P.req_status())
     assert port.writes == 3
+
+
+class _EchoPort:
+    """Answers every request at once with an OK reply of the same seq (a perfect controller)."""
+
+    def __init__(self, clock):
+        self.clock = clock
+        self.buf = bytearray()
+        self.writes = 0
+
+    @property
+    def in_waiting(self):
+        return len(self.buf)
+
+    def write(self, data):
+        from mechhw.firmware import protocol as P
+
+        self.writes += 1
+        frame = data[1:] if data[0] == P.SYNC else data
+        self.buf += P.encode_frame(frame[1], bytes((P.RSP_OK, 0, 42)))
+        self.clock.stall_after_next(1.0)  # the host is descheduled right after this write
+        return len(data)
+
+    def read(self, n=1):
+        out, self.buf[:] = bytes(self.buf[:n]), self.buf[n:]
+        return out
+
+
+class _StallingClock:
+    """time.monotonic with a stall: the call after ``stall_after_next`` jumps ahead."""
+
+    def __init__(self):
+        import time
+
+        self._real = time.monotonic
+        self.extra = 0.0
+        self._armed = None
+
+    def stall_after_next(self, seconds):
+        self._armed = [1, seconds]
+
+    def monotonic(self):
+        if self._armed is not None:
+            if self._armed[0] == 0:
+                self.extra += self._armed[1]
+                self._armed = None
+            else:
+                self._armed[0] -= 1
+        return self._real() + self.extra
+
+
+def test_link_takes_a_waiting_reply_after_the_host_stalled_past_its_deadline(monkeypatch):
+    import types
+
+    from mechhw.drivers.stepper import link as L
+
+    clock = _StallingClock()
+    monkeypatch.setattr(L, "time", types.SimpleNamespace(monotonic=clock.monotonic))
+    port = _EchoPort(clock)
+    link = Link(port, "x", reply_timeout=0.01, retries=3)
+    code, data = link.transact(P.req_status())
+    # the reply was in the buffer when the stalled host looked again: no timeout, no resend
+    assert (code, data) == (P.RSP_OK, bytes((42,)))
+    assert port.writes == 1 and link.timeouts == 0 and link.retransmits == 0

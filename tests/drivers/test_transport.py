@@ -10,6 +10,9 @@ import serial
 from mechhw.drivers import transport
 from mechhw.drivers.base import DeviceConfig
 from mechhw.errors import PortLost
+from tests.fakes.load import load_factor
+
+WAIT_S = 5.0  # idle bound on a wait for bytes, scaled by the machine's load where used
 
 
 class ByteServer:
@@ -19,6 +22,7 @@ class ByteServer:
         self.server = socket.create_server(("127.0.0.1", 0))
         self.port = self.server.getsockname()[1]
         self.received = bytearray()
+        self._got = threading.Condition()
         self.conn = None
         self._ready = threading.Event()
         self._thread = threading.Thread(target=self._serve, daemon=True)
@@ -31,10 +35,19 @@ class ByteServer:
             data = self.conn.recv(4096)
             if not data:
                 return
-            self.received += data
+            with self._got:
+                self.received += data
+                self._got.notify_all()
+
+    def wait_received(self, n: int) -> bytes:
+        """What has arrived once ``n`` bytes are in (woken by the receiving thread, no polling),
+        or after WAIT_S x the load."""
+        with self._got:
+            self._got.wait_for(lambda: len(self.received) >= n, WAIT_S * load_factor())
+            return bytes(self.received)
 
     def send(self, data: bytes):
-        assert self._ready.wait(5.0)
+        assert self._ready.wait(WAIT_S * load_factor())
         self.conn.sendall(data)
 
     def close(self):
@@ -43,9 +56,11 @@ class ByteServer:
         self.server.close()
 
 
-def read_exactly(port, n, timeout=5.0):
+def read_exactly(port, n):
+    """``n`` bytes from ``port`` (each read blocks up to the port's own timeout), or what came
+    within WAIT_S x the load."""
     out = bytearray()
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + WAIT_S * load_factor()
     while len(out) < n and time.monotonic() < deadline:
         out += port.read(n - len(out))
     return bytes(out)
@@ -67,10 +82,7 @@ def test_socket_url_reaches_a_server_on_localhost_both_ways():
     try:
         msg = b"\xff\xff\xfd\x00\x01\x03\x00\x01\x19\x4e"  # a Dynamixel PING frame
         p.write(msg)
-        deadline = time.monotonic() + 5.0
-        while len(srv.received) < len(msg) and time.monotonic() < deadline:
-            time.sleep(0.005)
-        assert bytes(srv.received) == msg
+        assert srv.wait_received(len(msg)) == msg
         srv.send(b"\x00\x01\x02reply")
         assert read_exactly(p, 8) == b"\x00\x01\x02reply"
         assert p.fileno() >= 0  # select() works on it, as on a tty
@@ -100,7 +112,7 @@ def test_dynamixel_driver_over_socket_to_the_simulated_servo():
 
     with start_sim("XM430-W350", ids=(1,)) as srv, TcpBridge(srv.port) as bridge:
         cfg = DeviceConfig(name="tcp-xm430", kind="dynamixel", port=bridge.url, baud=1_000_000, max_rpm=40.0,
-                           options={"id": 1, "retries": 5, "timeout_margin_ms": 20})
+                           options={"id": 1, "retries": 5, "timeout_margin_ms": 20 * load_factor()})
         with DynamixelDriver(cfg) as d:
             servo = srv.servos[0]
             d.move_to(0.25, 0.5)

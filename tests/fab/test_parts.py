@@ -199,3 +199,54 @@ def test_a_character_part_is_read_from_its_mesh_file(tmp_path):
     hole = 0.5 * n * (PROFILE.pin_hole_radius / math.cos(math.pi / n)) ** 2 * math.sin(2 * math.pi / n)
     assert parts.part("torso").solid.volume() == pytest.approx((30 * 16 - hole) * 5, rel=1e-9)
     assert parts.layer_thickness[0] == pytest.approx(5.0)
+
+
+def test_a_wall_between_layers_moves_the_layers_above_and_lets_the_pins_through():
+    """The four-bar with a 3 mm wall between the crank (layer 1) and the coupler (layer 2): the
+    layers from 2 up rise by the wall and a gap; pins B (crank-coupler) and D (rocker-ground),
+    which cross the wall, are longer by as much; the wall has holes where they pass (B's whole
+    circle of radius 12 about A, D's fixed point); placed by the trajectory, no two parts meet
+    at 72 phases; without the cut for B the wall hits pin B."""
+    from mechhw.fab.parts import layer_stack
+
+    asm = load_assembly(FOURBAR)
+    tr = simulate(asm, steps=72)
+    gap, t = PROFILE.layer_gap, 3.0
+    ins = np.array([0.0, 0.0, t + gap, 0.0])
+    thick = {n: PROFILE.link_thickness for n in GOOD}
+    b0, _ = layer_stack(GOOD, thick, gap)
+    b1, _ = layer_stack(GOOD, thick, gap, ins)
+    np.testing.assert_allclose(b1 - b0, [0, 0, t + gap, t + gap])
+    with pytest.raises(FabricationError):
+        layer_stack(GOOD, thick, gap, np.array([1.0, 0, 0, 0]))
+
+    def circle(c, r, n=128):  # circumscribed: never less room than r
+        a = 2 * np.pi * np.arange(n) / n
+        return np.asarray(c, float) + r / np.cos(np.pi / n) * np.stack([np.cos(a), np.sin(a)], 1)
+
+    cut_r = PROFILE.pin_hole_radius + 0.25
+    square = np.array([[-30, -30], [70, -30], [70, 60], [-30, 60]], float)
+    z = b1[2] - gap - t
+
+    def build(cuts):
+        wall = WallSpec("between_1_2", square, z=z, thickness=t, bearings=np.zeros((0, 2)), cuts=cuts)
+        return build_parts(asm, GOOD, PROFILE, walls=[wall], insert=ins)
+
+    parts = build((circle((0, 0), 12 + cut_r), circle((40, 0), cut_r)))
+    plain = build_parts(asm, GOOD, PROFILE)
+    for pin in ("pin:crank.B-coupler.B", "pin:rocker.D-ground.D"):
+        assert parts.part(pin).thickness - plain.part(pin).thickness == pytest.approx(t + gap)
+    for pin in ("pin:ground.A-crank.A", "pin:coupler.C-rocker.C"):
+        assert parts.part(pin).thickness == pytest.approx(plain.part(pin).thickness)
+    w = parts.part("wall:between_1_2")
+    def shoelace(c):
+        return abs(np.dot(c[:, 0], np.roll(c[:, 1], -1)) - np.dot(c[:, 1], np.roll(c[:, 0], -1))) / 2
+
+    area = 100 * 90 - shoelace(circle((0, 0), 12 + cut_r)) - shoelace(circle((40, 0), cut_r))
+    assert w.solid.volume() == pytest.approx(area * t, rel=1e-9)
+    place = placements(parts, list(tr.model.comp_names), tr.states)
+    assert np.allclose(place[:, parts.names().index(w.name), 2, 3], z)
+    assert max(overlaps(parts, place[k])[0] for k in range(72)) < 1e-6
+    uncut = build((circle((40, 0), cut_r),))
+    worst, pair = overlaps(uncut, placements(uncut, list(tr.model.comp_names), tr.states[:1])[0])
+    assert worst > 1.0 and set(pair) == {"wall:between_1_2", "pin:crank.B-coupler.B"}

@@ -12,6 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.fakes.load import load_factor
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -19,6 +21,7 @@ class DxlSimProcess:
     """Start ``python -m mechhw.cli sim dxl ARGS``; ``port`` is the pty it prints first.
 
     ``close()`` sends SIGTERM and returns the exit code (0 when it served without error).
+    The waits for the process to end are the idle figures times the machine's load.
     """
 
     def __init__(self, *args: str, timeout_s: float = 60.0):
@@ -28,7 +31,7 @@ class DxlSimProcess:
         line = self.proc.stdout.readline()  # blocks until the server is up (or exits)
         if not line.startswith("port: "):
             self.proc.kill()
-            _, err = self.proc.communicate(timeout=timeout_s)
+            _, err = self.proc.communicate(timeout=timeout_s * load_factor())
             raise RuntimeError(f"mechhw sim dxl did not print its port: {line!r} {err}")
         self.port = line.split(": ", 1)[1].strip()
         self.returncode: int | None = None
@@ -46,7 +49,7 @@ class DxlSimProcess:
             if self.proc.poll() is None:
                 self.proc.send_signal(signal.SIGTERM)
             try:
-                _, self.stderr = self.proc.communicate(timeout=30)
+                _, self.stderr = self.proc.communicate(timeout=30 * load_factor())
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 _, self.stderr = self.proc.communicate()

@@ -81,6 +81,19 @@ class RawClient:
         raise AssertionError("still moving")
 
 
+def wait_cycles(sim: StepperSim, cycle: int, timeout: float = 60.0) -> dict:
+    """Wait until the simulated AVR has run to ``cycle``, asking the harness on its control
+    channel (stdin/stdout), so the firmware sees no UART traffic meanwhile. Returns the stats."""
+    end = time.monotonic() + timeout
+    while True:
+        s = sim.stats()
+        if s["cycle"] >= cycle:
+            return s
+        if time.monotonic() > end:
+            raise AssertionError(f"simulation stuck at cycle {s['cycle']} < {cycle}")
+        time.sleep(0.005)
+
+
 @pytest.fixture
 def sim():
     require_toolchain()

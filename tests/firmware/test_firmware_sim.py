@@ -11,7 +11,7 @@ import pytest
 
 from mechhw.drivers.sim.stepper_sim import StepperSim
 from mechhw.firmware import protocol as P
-from tests.fakes.stepper_fixtures import TICK, RawClient, raw, require_toolchain, sim  # noqa: F401
+from tests.fakes.stepper_fixtures import TICK, RawClient, raw, require_toolchain, sim, wait_cycles  # noqa: F401
 
 
 def test_identify(raw):
@@ -66,22 +66,61 @@ def test_constant_rate_matches_command(raw, sim):
     assert st.missed == 0 and st.underruns == 0
 
 
-# The host polls status during the move, and a UART interrupt can delay the first or last step
-# edge by ~12 cycles (seen once in four full runs); retried, the bound stays 4 cycles (issue 7's note).
-@pytest.mark.flaky(reruns=2)
+# simavr delivers a compare match in the first ~256 ticks after a Timer1 wrap late, so the
+# firmware programs such a step early and spins to its tick (stepgen.c, fire_time): those steps
+# leave their ISR by another path and come 61 cycles earlier than the others (measured; both are
+# within the 160-tick miss bound, see the test after this one).
+WRAP_GUARD = 256
+
+
+def _clear_of_wraps(tick: int) -> bool:
+    low = tick & 0xFFFF
+    return WRAP_GUARD + 64 <= low <= 0xFFFF - 64 and abs(low - 0x8000) > 64
+
+
 def test_interval_count_add_semantics(raw, sim):
-    """Step i comes interval + i*add ticks after the previous: the span is a closed form."""
+    """Step i comes interval + i*add ticks after the previous: the span is a closed form.
+
+    The line stays quiet during the move: a UART interrupt can hold the step interrupt
+    off for up to ~32 cycles (the receive ISR's register saves before its sei), which
+    moves a first or last edge. Measured with a status poll every millisecond through
+    the move: 12 of 60 spans off by -1..+31 cycles; with a quiet line 80 of 80 exact. So
+    the host waits on the harness's control channel (simulated cycles), not the UART.
+    The first and last steps are placed clear of the timer wraps (above).
+    """
     raw.ok(P.req_enable(True))
     interval, count, add = 4000, 200, -15
-    raw.ok(P.req_set_clock(raw.status().clock + TICK // 10))
+    expected = sum(interval + i * add for i in range(1, count)) + sum(interval + count * add + 10 * i for i in range(50))
+    clock = raw.status().clock
+    base = clock + TICK // 10
+    while not (_clear_of_wraps(base + interval) and _clear_of_wraps(base + interval + expected)):
+        base += 997
+    raw.ok(P.req_set_clock(base & 0xFFFFFFFF))
     raw.ok(P.req_queue_step(P.DIR_POSITIVE, interval, count, add))
     raw.ok(P.req_queue_step(P.DIR_POSITIVE, interval + count * add, 50, 10))
-    raw.wait_idle()
+    # the move starts base - clock ticks after the status above, which came before this cycle
+    wait_cycles(sim, sim.stats()["cycle"] + (base - clock) + interval + expected + TICK // 1000)
+    assert not raw.status().has(P.FLAG_MOVING)
     s = sim.stats()
-    expected = sum(interval + i * add for i in range(1, count)) + sum(interval + count * add + 10 * i for i in range(50))
     assert s["steps"] == count + 50
-    assert abs((s["last_step_cycle"] - s["first_step_cycle"]) - expected) <= 4
+    assert s["last_step_cycle"] - s["first_step_cycle"] == expected
     assert abs(s["min_interval_cycles"] - (interval + (count - 1) * add)) <= P.MISS_TICKS
+
+
+def test_a_step_just_after_a_timer_wrap_stays_within_the_miss_bound(raw, sim):
+    raw.ok(P.req_enable(True))
+    interval, count = 4000, 20
+    for low in (100, 200):  # the first step this many ticks after a wrap: the early-and-spin path
+        clock = raw.status().clock
+        base = ((clock + TICK // 10) | 0xFFFF) + 1 + low - interval
+        sim.mark()
+        raw.ok(P.req_set_clock(base & 0xFFFFFFFF))
+        raw.ok(P.req_queue_step(P.DIR_POSITIVE, interval, count, 0))
+        wait_cycles(sim, sim.stats()["cycle"] + (base - clock) + interval * (count + 1) + TICK // 1000)
+        st = raw.status()
+        s = sim.stats()
+        assert s["w_steps"] == count and st.missed == 0
+        assert abs((s["w_last_cycle"] - s["w_first_cycle"]) - (count - 1) * interval) <= P.MISS_TICKS
 
 
 def test_duplicate_frame_is_acked_again_not_executed_twice(raw, sim):
@@ -128,19 +167,40 @@ def test_refuses_motion_while_disabled_and_bad_arguments(raw, sim):
 
 def test_queue_space_is_reported_and_enforced(raw, sim):
     raw.ok(P.req_enable(True))
-    raw.ok(P.req_set_clock(raw.status().clock + TICK))  # start in 1 s: nothing runs yet
+    raw.ok(P.req_set_clock(raw.status().clock + 2 * TICK))  # start in 2 s: nothing runs yet
+    seg = (P.DIR_POSITIVE, 2000, 1, 0)
     free = []
-    for _ in range(P.QUEUE_SIZE + 2):
-        code, _, data = raw.request(P.req_queue_step(P.DIR_POSITIVE, 2000, 1, 0))
+    for _ in range(P.QUEUE_SIZE // P.SEGMENTS_PER_FRAME + 2):  # full frames of 6 segments
+        code, _, data = raw.request(P.req_queue_steps([seg] * P.SEGMENTS_PER_FRAME))
         free.append(data[0] if code == P.RSP_OK else None)
         if code != P.RSP_OK:
             assert code == P.RSP_ERR_QUEUE_FULL
-    # usable slots are QUEUE_SIZE - 1; the idle stepper applied the clock mark at once
-    assert free[0] == P.QUEUE_SIZE - 2
-    assert free.count(None) >= 2
-    assert raw.status().queue_free == 0
-    st = raw.wait_idle(5)
-    assert st.position == sim.stats()["steps"] == free.index(None)
+    # usable slots are QUEUE_SIZE - 1; the idle stepper applied the clock mark at once, and
+    # after the first frame it takes one segment out of the queue to wait for its start tick
+    usable, k = P.QUEUE_SIZE - 1, P.SEGMENTS_PER_FRAME
+    held = usable + 1  # queue plus the segment in the step generator
+    frames = held // k
+    assert free == [usable - k] + [usable + 1 - k * (j + 2) for j in range(frames - 1)] + [None] * (len(free) - frames)
+    if held % k == 0:  # full: even a single segment is refused
+        assert raw.request(P.req_queue_step(*seg))[0] == P.RSP_ERR_QUEUE_FULL
+    assert raw.status().queue_free == held % k
+    st = raw.wait_idle(10)
+    assert st.position == sim.stats()["steps"] == frames * k
+
+
+def test_a_multi_segment_frame_is_checked_whole(raw, sim):
+    raw.ok(P.req_enable(True))
+    good, bad = (P.DIR_POSITIVE, 1600, 100, 0), (P.DIR_POSITIVE, 10, 10, 0)  # 10 ticks: too fast
+    assert raw.request(P.req_queue_steps([good, good, bad]))[0] == P.RSP_ERR_ARG
+    assert raw.request(P.req_queue_step(*good)[:-1])[0] == P.RSP_ERR_LENGTH  # not a whole segment
+    assert raw.request(bytes((P.CMD_QUEUE_STEP,)))[0] == P.RSP_ERR_LENGTH
+    time.sleep(0.05)
+    assert sim.stats()["steps"] == 0 and raw.status().queue_free == P.QUEUE_SIZE - 1
+    back = (P.DIR_NEGATIVE, 1600, 50, 0)
+    raw.ok(P.req_queue_steps([good, good, back]))
+    st = raw.wait_idle()
+    s = sim.stats()
+    assert st.position == s["position"] == 150 and s["steps"] == 250 and s["steps_neg"] == 50
 
 
 def test_homing_on_the_index(raw, sim):

@@ -72,9 +72,43 @@ def test_decoder_recovers_after_garbage_and_damage():
     assert dec.feed(P.encode_frame(9, b"\x01")) == [(9, b"\x01")]
 
 
+def test_decoder_keeps_step_with_a_resent_reply_holding_0x7e():
+    # a STATUS reply captured on a lossy link: its clock holds a 0x7E, followed by 0x12, a
+    # plausible length. One copy lost a byte; then the firmware sent its cached reply 12 times
+    # more. Hunting for 0x7E lands on the one inside every copy; all 12 intact copies count.
+    reply = bytes.fromhex("175e00bf0300200300005cc27e120000000036003ffc7e")
+    assert P.crc16(reply[:-3]) == reply[-3] | reply[-2] << 8 and reply.count(P.SYNC) == 2
+    dec = P.FrameDecoder()
+    got = dec.feed(reply[:5] + reply[6:])
+    for _ in range(12):
+        got += dec.feed(reply)
+    assert got == [(0x5E, reply[2:-3])] * 12 and dec.errors == 1
+
+
+def test_decoder_finds_frames_after_garbage_in_any_split():
+    rng = random.Random(11)
+    frames = [P.encode_frame(k, bytes(rng.randrange(256) for _ in range(rng.randrange(1, 30)))) for k in range(40)]
+    stream = bytearray()
+    for f in frames:
+        stream += bytes(rng.randrange(256) for _ in range(rng.randrange(0, 5))) + f  # garbage between frames
+    dec = P.FrameDecoder()
+    got, i = [], 0
+    while i < len(stream):
+        n = rng.randrange(1, 20)
+        got += dec.feed(bytes(stream[i:i + n]))
+        i += n
+    # every frame is found (garbage can only add frames with a 1-in-65536 CRC match)
+    assert [s for s, _ in got] == list(range(40))
+    assert [p for _, p in got] == [f[2:-3] for f in frames]
+
+
 def test_request_layouts():
     q = P.req_queue_step(P.DIR_NEGATIVE, 0x01020304, 0x0506, -2)
     assert q == bytes((P.CMD_QUEUE_STEP, 1, 4, 3, 2, 1, 6, 5, 0xFE, 0xFF))
+    assert P.req_queue_steps([(1, 0x01020304, 0x0506, -2), (0, 64, 1, 0)]) == q + bytes((0, 64, 0, 0, 0, 1, 0, 0, 0))
+    assert len(P.encode_frame(0, P.req_queue_steps([(0, 64, 1, 0)] * P.SEGMENTS_PER_FRAME))) <= P.MAX_FRAME
+    with pytest.raises(ValueError):
+        P.req_queue_steps([(0, 64, 1, 0)] * (P.SEGMENTS_PER_FRAME + 1))
     assert P.req_home(0, 1000, 5) == bytes((P.CMD_HOME, 0, 0xE8, 3, 0, 0, 5, 0, 0, 0))
     st = P.parse_status(bytes((0x05, 40)) + (-3).to_bytes(4, "little", signed=True) + (7).to_bytes(4, "little")
                         + bytes((1, 0, 2, 0, 3, 0)))

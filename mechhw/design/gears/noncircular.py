@@ -192,6 +192,34 @@ class NoncircularPair:
         r, rt, _, _ = self._polar(1, np.asarray(u, float))
         return np.arctan2(rt, r)
 
+    def frames(self, gear: int, s):
+        """Contact frames along pitch curve ``gear`` (1 or 2) at arc lengths s (n,) mm from the
+        phase-0 contact (any real: taken mod the length), in the gear's body frame: points (n, 2),
+        unit tangents (n, 2) pointing the way s grows, outward unit normals (n, 2)."""
+        u_tab, s_tab = self.arc_table()
+        u = np.interp(np.mod(np.asarray(s, float), s_tab[-1]), s_tab, u_tab)
+        r, rt, _, th = self._polar(gear, u)
+        c, si = np.cos(th), np.sin(th)
+        tx, ty = rt * c - r * si, rt * si + r * c  # d/dtheta: theta falls with u on gear 1, grows on gear 2
+        norm = np.hypot(tx, ty)
+        sign = -1.0 if gear == 1 else 1.0
+        t = sign * np.stack([tx, ty], -1) / norm[:, None]
+        n = np.stack([ty, -tx], -1) / norm[:, None]  # outward: the curve runs counter-clockwise in theta
+        return np.stack([r * c, r * si], -1), t, n
+
+    def phase_at(self, s):
+        """Input phase u (n,) rev at which the contact is s (n,) mm along both pitch curves (s in [0, L])."""
+        u_tab, s_tab = self.arc_table()
+        return np.interp(np.asarray(s, float), s_tab, u_tab)
+
+    def relative_pose(self, u):
+        """Gear 1's body frame seen from gear 2's at input phases u (n,) rev: (angle (n,) rad,
+        offset (n, 2) mm), so a point q of gear 1 sits at R(angle) q + offset in gear 2's frame."""
+        u = np.asarray(u, float)
+        f = self.profile(u)
+        b = -TWO_PI * f  # gear 2's rotation; gear 1's is 2 pi u
+        return TWO_PI * u - b, -self.distance * np.stack([np.cos(-b), np.sin(-b)], -1)
+
     def phase_connection(self, alpha):
         """Phase.profile form for gear 2 driven by gear 1 (angles rad): gear 2 turns the other way,
         alpha2 = -2 pi f(alpha1 / 2 pi); returns (alpha2, d alpha2 / d alpha1)."""
@@ -312,6 +340,32 @@ class NoncircularPair:
             area = 0.5 * np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
             out.append(xy if area > 0 else xy[::-1].copy())
         return out[0], out[1]
+
+
+def rack_tooth(module: float, backlash: float, tip_clearance: float, pressure_angle: float = math.radians(20.0),
+               top: float = 2.0, n_fillet: int = 10) -> np.ndarray:
+    """One tooth of the basic rack that cuts a gear's tooth space (a cutter tooth), CCW (k, 2) mm.
+
+    Rack frame: x along the pitch line, y away from the gear (y = 0 the pitch line), the tooth
+    centred on x = 0. Its tip reaches y = -m (1 + c) (the root) with the largest fillet that fits
+    the clearance, radius c m / (1 - sin a); its flanks are straight at the pressure angle; its
+    width on the pitch line is pi m / 2 + backlash, so the tooth it leaves is thinner by
+    ``backlash``; it rises to y = ``top`` m, above the gear's tip (y = m).
+    """
+    m, a = module, pressure_angle
+    c = tip_clearance
+    rf = c * m / (1 - math.sin(a))
+    w_ref = math.pi * m / 4 + backlash / 2
+    y_tip = -m * (1 + c)
+    yc = y_tip + rf
+    xc = w_ref + yc * math.tan(a) - rf / math.cos(a)
+    if xc < 0:
+        raise ProfileError("rack", "module", f"module {m:g} mm with backlash {backlash:g} mm leaves no cutter tip")
+    t = np.linspace(-math.pi / 2, -a, n_fillet)
+    right = np.concatenate([np.stack([xc + rf * np.cos(t), yc + rf * np.sin(t)], -1),
+                            [[w_ref + top * m * math.tan(a), top * m]]])
+    left = right[::-1] * np.array([-1.0, 1.0])
+    return np.concatenate([right, left])
 
 
 def _intervals(u: np.ndarray, mask: np.ndarray) -> list[list[float]]:

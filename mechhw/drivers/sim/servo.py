@@ -71,6 +71,12 @@ class ServoSim:
         self.plant.attach(self.motor.J * self._s**2, 0.0, 0.0)
         self.lock = threading.RLock()
         self.mem = bytearray(TABLE_EXTENT)
+        # per item name: (first byte, end byte, signed, lowest, highest value); get/set run
+        # some twenty times per physics sub-step, so the lookups are done once here
+        self._slots = {}
+        for it in self.model.items:
+            lim = 1 << (8 * it.size - (1 if it.signed else 0))
+            self._slots[it.name] = (it.addr, it.addr + it.size, it.signed, -lim if it.signed else 0, lim - 1)
         self._factory(keep_id=False, keep_baud=False)
         self.set("ID", dxl_id)
         self.set("Baud Rate", {v: k for k, v in T.BAUD_RATES.items()}[baud])
@@ -103,19 +109,21 @@ class ServoSim:
         return self._s * self.plant.w
 
     # ----- control-table memory -------------------------------------------------------
+    def _slot(self, name: str) -> tuple:
+        try:
+            return self._slots[name]
+        except KeyError:
+            self.model.item(name)  # raises the KeyError naming the model and the item
+            raise
+
     def get(self, name: str) -> int:
-        it = self.model.item(name)
-        return it.decode(self.mem[it.addr: it.addr + it.size])
+        a, b, signed, _, _ = self._slot(name)
+        return int.from_bytes(self.mem[a:b], "little", signed=signed)
 
     def set(self, name: str, value: int) -> None:
-        """Set an item regardless of access rules (the firmware's own writes)."""
-        it = self.model.item(name)
-        if not it.signed:
-            value = max(0, min(value, (1 << (8 * it.size)) - 1))
-        else:
-            lim = 1 << (8 * it.size - 1)
-            value = max(-lim, min(value, lim - 1))
-        self.mem[it.addr: it.addr + it.size] = it.encode(value)
+        """Set an item regardless of access rules (the firmware's own writes), clamped to its range."""
+        a, b, signed, lo, hi = self._slot(name)
+        self.mem[a:b] = max(lo, min(int(value), hi)).to_bytes(b - a, "little", signed=signed)
 
     def _factory(self, keep_id: bool, keep_baud: bool) -> None:
         saved = {n: self.get(n) for n, keep in (("ID", keep_id), ("Baud Rate", keep_baud)) if keep}

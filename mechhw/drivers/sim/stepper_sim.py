@@ -6,11 +6,22 @@ this module with ``mechhw/firmware/build/stepper.elf`` (both built into
 and talks to its control channel (stdin/stdout JSON lines): pin-level stats of the
 simulated STEP/DIR/EN pins, a measurement window, and an AVR reset.
 
+With a :class:`CrankModel` (an MJCF file and its crank hinge) the harness co-simulates the
+crank in MuJoCo (``simavr/crank_world.c``): in simulated AVR time, every world tick (0.25 ms or less),
+the hybrid stepper's torque ``-T(w) sin(p (theta_rotor - theta_cmd))`` (p = steps_per_rev / 4)
+from the pin-level step count drives the crank joint; missed steps come from the physics and
+the index sensor reads the MuJoCo crank. Non-circular gear pairs (the export's
+``mechhw_profile_*`` entries) follow their profiles, re-linearized every tick as ``world.World``
+does (stats ``noncircular``). The harness links the MuJoCo C library of the
+``mujoco`` pip wheel (extra ``sim``); without it only the ideal, unloaded crank is built.
+
 Needs avr-gcc/avr-libc (firmware) and libsimavr-dev/libelf-dev (harness).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import importlib.util
 import json
 import os
 import shutil
@@ -53,18 +64,65 @@ def toolchain_missing() -> str | None:
     return None
 
 
+def mujoco_dir() -> Path | None:
+    """The installed ``mujoco`` wheel's directory when it ships the C headers and library."""
+    spec = importlib.util.find_spec("mujoco")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    d = Path(list(spec.submodule_search_locations)[0])
+    if (d / "include" / "mujoco" / "mujoco.h").exists() and any(d.glob("libmujoco.so*")):
+        return d
+    return None
+
+
 def build(force: bool = False) -> tuple[Path, Path]:
-    """Run make for the firmware and the harness; returns (elf, harness binary)."""
+    """Run make for the firmware and the harness (with MuJoCo when installed); returns
+    (elf, harness binary)."""
     why = toolchain_missing()
     if why:
         raise DeviceError("stepper-sim", f"cannot build the simulator: {why}")
+    mj = mujoco_dir()
     with _build_lock:
         for d, out in ((FIRMWARE_DIR, FIRMWARE_BUILD), (HARNESS_DIR, HARNESS_BUILD)):
             args = ["make", "-s", "-C", str(d), f"BUILD={out}", f"FIRMWARE_DIR={FIRMWARE_DIR}"] + (["-B"] if force else [])
+            if d == HARNESS_DIR:
+                args.append(f"MUJOCO_DIR={mj or ''}")
             r = subprocess.run(args, capture_output=True, text=True)
             if r.returncode != 0:
                 raise DeviceError("stepper-sim", f"make -C {d} failed:\n{r.stdout}{r.stderr}")
     return FIRMWARE_ELF, HARNESS_BIN
+
+
+@dataclasses.dataclass(frozen=True)
+class CrankModel:
+    """The crank a simulated stepper turns: an MJCF file (``mechhw export mjcf``), its crank
+    hinge (angle 0 at design phase 0), and optionally the initial ``qpos`` (nq,) with the
+    loops closed at the starting crank angle (else the reference pose, crank set)."""
+
+    mjcf: str
+    joint: str
+    qpos: tuple[float, ...] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class StepperMotor:
+    """The hybrid stepper turning a CrankModel, at the motor shaft, SI: holding torque
+    ``pull_out_Nm`` at standstill falling linearly to 0 at ``no_load_rpm`` (0 = flat), rotor
+    inertia (kg m^2), rotor viscous friction (always) and electrical damping against the
+    field's turning (while enabled), N m s/rad; ``world_dt_s`` the co-simulation tick (0: the
+    harness picks 0.25 / w_n of the motor's spring on the crank, within 2e-5 .. 2.5e-4 s)."""
+
+    pull_out_Nm: float
+    no_load_rpm: float = 0.0
+    rotor_inertia_kgm2: float = 5.4e-6  # NEMA 17, 48 mm
+    damping_Nms: float = 2e-4
+    field_damping_Nms: float = 0.02
+    world_dt_s: float = 0.0
+
+    def args(self) -> list[str]:
+        return ["--pull-out", repr(float(self.pull_out_Nm)), "--no-load-rpm", repr(float(self.no_load_rpm)),
+                "--rotor-inertia", repr(float(self.rotor_inertia_kgm2)), "--damping", repr(float(self.damping_Nms)),
+                "--field-damping", repr(float(self.field_damping_Nms)), "--world-dt", repr(float(self.world_dt_s))]
 
 
 class StepperSim:
@@ -72,20 +130,24 @@ class StepperSim:
 
     Parameters mirror the harness options: ``steps_per_rev``, ``microsteps``,
     ``ratio`` (motor rev per crank rev), ``direction``, ``index_width`` and ``crank_start`` (crank
-    rev), ``speed`` (simulated s per wall s; 0 = unthrottled). ``pull_out_Nm`` (motor, N m at
-    standstill, falling linearly to 0 at ``no_load_rpm``) with ``load`` (a crank load table:
-    torque (N,) N m and c2 (N,) N m s^2 at crank phases k/N; the load is torque + c2 w^2):
-    steps the load does not let through are missed (the crank stays; stats "slip").
+    rev), ``speed`` (simulated s per wall s; 0 = unthrottled). ``crank`` (a CrankModel) with
+    ``motor`` (a StepperMotor): the motor turns that MuJoCo crank (stats ``world``,
+    ``crank_rev`` from MuJoCo, ``slip`` commanded minus rotor microsteps, ``slip_periods``);
+    without them the crank follows every enabled step exactly.
     """
 
     def __init__(self, steps_per_rev: int = 200, microsteps: int = 16, ratio: float = 1.0, direction: int = 1,
                  index_width: float = 0.005, crank_start: float = 0.25, speed: float = 1.0,
-                 elf: Path | None = None, stderr=None, pull_out_Nm: float = 0.0, no_load_rpm: float = 0.0,
-                 load=None):
+                 elf: Path | None = None, stderr=None, crank: CrankModel | None = None,
+                 motor: StepperMotor | None = None):
         self.options = dict(steps_per_rev=steps_per_rev, microsteps=microsteps, ratio=ratio, direction=direction,
                             index_width=index_width, crank_start=crank_start, speed=speed)
-        self.pull_out = (float(pull_out_Nm), float(no_load_rpm))
-        self.load = load
+        if crank is not None and (motor is None or not motor.pull_out_Nm > 0):
+            raise DeviceError("stepper-sim", "turning a MuJoCo crank needs the motor's pull-out torque > 0 "
+                                             "([sim] pull_out_torque_Nm)")
+        if crank is not None and mujoco_dir() is None:
+            raise DeviceError("stepper-sim", "turning a MuJoCo crank needs the mujoco package: pip install 'mechhw[sim]'")
+        self.crank, self.motor = crank, motor
         self._elf = elf
         self._stderr = stderr
         self._proc: subprocess.Popen | None = None
@@ -101,10 +163,10 @@ class StepperSim:
                 "--ratio", repr(float(o["ratio"])), "--direction", str(int(o["direction"])),
                 "--index-width", repr(float(o["index_width"])),
                 "--crank-start", repr(float(o["crank_start"])), "--speed", repr(float(o["speed"]))]
-        if self.pull_out[0] > 0 and self.load is not None:
-            tq, c2 = self.load
-            table = ",".join(f"{a:.9g},{b:.9g}" for a, b in zip(tq, c2))
-            args += ["--pull-out", repr(self.pull_out[0]), "--no-load-rpm", repr(self.pull_out[1]), "--load", table]
+        if self.crank is not None:
+            args += ["--mjcf", str(self.crank.mjcf), "--joint", self.crank.joint] + self.motor.args()
+            if self.crank.qpos is not None:
+                args += ["--qpos", ",".join(repr(float(x)) for x in self.crank.qpos)]
         args.append(str(elf))
         err = self._stderr if self._stderr is not None else subprocess.DEVNULL
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err,
@@ -112,7 +174,8 @@ class StepperSim:
         line = self._proc.stdout.readline()
         if not line.startswith("port: "):
             self.stop()
-            raise DeviceError("stepper-sim", f"harness did not report its pty (got {line!r})")
+            why = " (it refused its options: set MECHHW_SIM_STDERR=1 to see why)" if self._proc.returncode == 2 else ""
+            raise DeviceError("stepper-sim", f"harness did not report its pty (got {line!r}){why}")
         self.port = line.split(":", 1)[1].strip()
         return self
 
@@ -185,12 +248,18 @@ class StepperSim:
                 pass
 
 
-def sim_for_config(config, options, load=None) -> StepperSim:
+def motor_for_config(config, options) -> StepperMotor | None:
+    """The StepperMotor of a device file: ``[sim] pull_out_torque_Nm`` and ``options.no_load_rpm``
+    (None without a pull-out torque)."""
+    t = config.sim.get("pull_out_torque_Nm", 0.0)
+    return StepperMotor(float(t), float(options.no_load_rpm or 0.0)) if t > 0 else None
+
+
+def sim_for_config(config, options, crank: CrankModel | None = None) -> StepperSim:
     """A harness whose motor model matches a stepper DeviceConfig and its StepperOptions;
-    ``load``: the crank load table (see StepperSim), used with ``[sim] pull_out_torque_Nm``."""
+    ``crank``: the MuJoCo crank it turns (needs ``[sim] pull_out_torque_Nm``)."""
     o = options
     return StepperSim(steps_per_rev=o.steps_per_rev, microsteps=o.microsteps, ratio=float(config.ratio),
                       direction=int(config.direction), crank_start=o.sim_crank_start, index_width=o.sim_index_width,
                       stderr=None if os.environ.get("MECHHW_SIM_STDERR") else subprocess.DEVNULL,
-                      pull_out_Nm=config.sim.get("pull_out_torque_Nm", 0.0), no_load_rpm=o.no_load_rpm or 0.0,
-                      load=load)
+                      crank=crank, motor=motor_for_config(config, o) if crank is not None else None)

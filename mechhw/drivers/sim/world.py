@@ -17,6 +17,10 @@ Mechanical imperfections (device file ``[sim]`` names) live in the MuJoCo model:
   on the rotor. ``q``/``w`` are then the rotor's (what the motor's encoder reads) and
   ``crank_q``/``crank_w`` the mechanism's.
 
+A non-circular gear pair (``files.mjcf`` stores its profile in ``<custom><numeric
+name="mechhw_profile_EQ">``) is re-linearized at the current pose before every MuJoCo step
+and every kinematics query (``_Profile``).
+
 ``torque_noise_Nm`` adds seeded Gaussian noise to the motor torque at every MuJoCo step, so
 a run is deterministic for its seed. ``required_torque`` is MuJoCo's inverse dynamics at a
 constant crank speed, loops closed; ``track`` turns the crank at constant speed forward in
@@ -25,6 +29,7 @@ time and records the torque that takes.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import xml.etree.ElementTree as ET
@@ -36,6 +41,35 @@ from mechhw.errors import InputError, require
 TWO_PI = 2.0 * math.pi
 ROTOR, PLAY, DRIVE, HOLD = "mechhw_rotor", "mechhw_play", "mechhw_drive", "mechhw_hold"
 HOLD_TIMECONST = 2e-3  # s, solref of the constant-speed hold
+PROFILE_PREFIX = "mechhw_profile_"  # <numeric> holding a non-circular coupling (files.mjcf writes it)
+
+
+class _Profile:
+    """A non-circular gear coupling ``theta_a = k theta_b + p(theta_b)`` (rad from the
+    reference pose), p periodic over one turn: MuJoCo's joint equality is a polynomial, so
+    it is re-linearized at the current theta_b before every use (``polycoef`` c0, c1)."""
+
+    def __init__(self, eq_id: int, qadr_b: int, data: np.ndarray):
+        from scipy.interpolate import CubicSpline
+
+        self.eq_id, self.qadr_b = eq_id, qadr_b
+        self.k, p = float(data[0]), np.asarray(data[1:], float)
+        self.n = len(p)
+        self.h = TWO_PI / self.n
+        th = self.h * np.arange(self.n + 1)
+        # (n, 4) cubic coefficients per interval, as Python floats: read one row per step
+        self.c = CubicSpline(th, np.append(p, p[0]), bc_type="periodic").c.T.tolist()
+
+    def coef(self, x: float) -> tuple[float, float]:
+        """(c0, c1) of ``theta_a = c0 + c1 theta_b``, tangent to the profile at theta_b = x (rad)."""
+        u = x % TWO_PI
+        i = int(u / self.h)
+        i = i if i < self.n else self.n - 1
+        t = u - i * self.h
+        a, b, c, d = self.c[i]
+        g = self.k * x + ((a * t + b) * t + c) * t + d
+        dg = self.k + (3 * a * t + 2 * b) * t + c
+        return g - dg * x, dg
 
 
 @dataclasses.dataclass
@@ -121,7 +155,9 @@ class World:
         if timestep is not None:
             m.opt.timestep = float(timestep)
         self.max_dt = min(float(m.opt.timestep), 1e-3)
-        m.opt.jacobian = mj.mjtJacobian.mjJAC_DENSE
+        # stepping: MuJoCo's choice (sparse from 60 dofs: ema_walk steps 20 % faster); the
+        # kinematics here read efc_J as a dense matrix and switch to it while they do
+        m.opt.jacobian = mj.mjtJacobian.mjJAC_AUTO
         self.crank_dof = int(m.jnt_dofadr[mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, crank_joint)])
         self.crank_qadr = int(m.jnt_qposadr[mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, crank_joint)])
         if self.backlash > 0:
@@ -143,7 +179,20 @@ class World:
         self._base_friction = m.dof_frictionloss.copy()
         self._base_armature = m.dof_armature.copy()
         self._base_M0 = m.dof_M0.copy()
+        self.profiles = []
+        for k in range(m.nnumeric):
+            name = mj.mj_id2name(m, mj.mjtObj.mjOBJ_NUMERIC, k)
+            if name and name.startswith(PROFILE_PREFIX):
+                eq = mj.mj_name2id(m, mj.mjtObj.mjOBJ_EQUALITY, name[len(PROFILE_PREFIX):])
+                if eq < 0 or m.eq_type[eq] != mj.mjtEq.mjEQ_JOINT or m.numeric_size[k] < 5:
+                    raise InputError("<mjcf>", name, "names no joint coupling, or holds fewer than 4 samples")
+                adr = m.numeric_adr[k]
+                data = m.numeric_data[adr: adr + m.numeric_size[k]]
+                self.profiles.append(_Profile(eq, int(m.jnt_qposadr[m.eq_obj2id[eq]]), data))
+                m.eq_data[eq, 2:5] = 0.0  # the tangent line only
+        self._views = (self.data.qpos, m.qpos0, m.eq_data)
         self._set_losses(0.0, 0.0)
+        self._follow_profiles()
         mj.mj_forward(m, self.data)
 
     # ----- CrankPlant ----------------------------------------------------------------------
@@ -194,6 +243,7 @@ class World:
         m.opt.timestep = dt_s / n
         for _ in range(n):
             self._set_losses(damping_Nms, coulomb_Nm)
+            self._follow_profiles()
             d.ctrl[self.drive_id] = drive_Nm + (self.rng.normal(0.0, self.noise) if self.noise else 0.0)
             self.mj.mj_step(m, d)
         d.ctrl[self.drive_id] = 0.0
@@ -208,6 +258,15 @@ class World:
             off = (ph - b.phase + 0.5) % 1.0 - 0.5
             out = out + np.where(np.abs(off) <= b.width / 2, b.torque_Nm, 0.0)
         return out
+
+    def _follow_profiles(self) -> None:
+        """Re-linearize each non-circular coupling at the current pose (exact there: value
+        and Jacobian, which is all MuJoCo evaluates of a constraint in a step)."""
+        if not self.profiles:
+            return
+        q, q0, eq = self._views  # MuJoCo builds a new array view per attribute access: cached
+        for p in self.profiles:
+            eq[p.eq_id, :2] = p.coef(q[p.qadr_b] - q0[p.qadr_b])
 
     def _set_losses(self, motor_damping: float, motor_coulomb: float) -> None:
         """Crank-joint friction (with bindings at the current phase) plus the motor's terms."""
@@ -227,12 +286,25 @@ class World:
     # ----- kinematics on MuJoCo's own constraints -------------------------------------------
     def _eq_rows(self):
         """Residual (k,) and Jacobian (k, nv) of the active equality constraints."""
-        d, mj = self.data, self.mj
-        mj.mj_forward(self.model, d)
-        nv = self.model.nv
-        rows = np.flatnonzero(d.efc_type[: d.nefc] == mj.mjtConstraint.mjCNSTR_EQUALITY)
-        J = d.efc_J[: d.nefc * nv].reshape(d.nefc, nv)[rows]
-        return d.efc_pos[rows].copy(), J.copy()
+        d, mj, m = self.data, self.mj, self.model
+        self._follow_profiles()
+        with self._dense():
+            mj.mj_forward(m, d)
+            nv = m.nv
+            rows = np.flatnonzero(d.efc_type[: d.nefc] == mj.mjtConstraint.mjCNSTR_EQUALITY)
+            J = d.efc_J[: d.nefc * nv].reshape(d.nefc, nv)[rows]
+            return d.efc_pos[rows].copy(), J.copy()
+
+    @contextlib.contextmanager
+    def _dense(self):
+        """Dense constraint Jacobians (``efc_J`` as nefc x nv) inside the block."""
+        m = self.model
+        saved = m.opt.jacobian
+        m.opt.jacobian = self.mj.mjtJacobian.mjJAC_DENSE
+        try:
+            yield
+        finally:
+            m.opt.jacobian = saved
 
     def _free(self) -> np.ndarray:
         return np.array([i for i in range(self.model.nv) if i not in (self.crank_dof, self.in_dof)], int)
@@ -292,6 +364,18 @@ class World:
         """Largest equality-constraint residual now (m for loops, rad for gear couplings)."""
         r, _ = self._eq_rows()
         return float(np.max(np.abs(r))) if len(r) else 0.0
+
+    def closure_error(self) -> tuple[float, float]:
+        """Largest residuals now: of the loops (``connect``/``weld``, m) and of the gear
+        couplings (``joint`` equalities but the hold, rad)."""
+        r, _ = self._eq_rows()
+        d, m = self.data, self.model
+        rows = np.flatnonzero(d.efc_type[: d.nefc] == self.mj.mjtConstraint.mjCNSTR_EQUALITY)
+        ids = d.efc_id[rows]
+        joint = (m.eq_type[ids] == self.mj.mjtEq.mjEQ_JOINT) & (ids != self.hold_id)
+        loops = ~joint & (ids != self.hold_id)
+        big = lambda x: float(np.max(np.abs(x))) if len(x) else 0.0  # noqa: E731
+        return big(r[loops]), big(r[joint])
 
     # ----- inverse dynamics and constant-speed runs -------------------------------------------
     def required_torque(self, rpm: float, steps: int = 360, h: float = 1e-4, phases=None):
@@ -365,17 +449,19 @@ class World:
         d.eq_active[self.hold_id] = 1
         nv = m.nv
         try:
-            for k in range(n):
-                self._set_losses(0.0, 0.0)
-                # the soft hold lags a ramp by 2 x its time constant: aim that far ahead
-                m.eq_data[self.hold_id, 0] = q0 + w * (k * dt + 2 * HOLD_TIMECONST) - m.qpos0[self.in_qadr]
-                t[k], ph[k], sp[k] = self.time, self.phase, self.crank_w / TWO_PI
-                mj.mj_step(m, d)  # forces of the state at t[k], then the step
-                rows = np.flatnonzero((d.efc_type[: d.nefc] == mj.mjtConstraint.mjCNSTR_EQUALITY)
-                                      & (d.efc_id[: d.nefc] == self.hold_id))
-                J = d.efc_J[: d.nefc * nv].reshape(d.nefc, nv)[rows, self.in_dof]
-                tq[k] = float(J @ d.efc_force[rows])
-                self.time += dt
+            with self._dense():  # efc_J read as nefc x nv below
+                for k in range(n):
+                    self._set_losses(0.0, 0.0)
+                    # the soft hold lags a ramp by 2 x its time constant: aim that far ahead
+                    m.eq_data[self.hold_id, 0] = q0 + w * (k * dt + 2 * HOLD_TIMECONST) - m.qpos0[self.in_qadr]
+                    t[k], ph[k], sp[k] = self.time, self.phase, self.crank_w / TWO_PI
+                    self._follow_profiles()
+                    mj.mj_step(m, d)  # forces of the state at t[k], then the step
+                    rows = np.flatnonzero((d.efc_type[: d.nefc] == mj.mjtConstraint.mjCNSTR_EQUALITY)
+                                          & (d.efc_id[: d.nefc] == self.hold_id))
+                    J = d.efc_J[: d.nefc * nv].reshape(d.nefc, nv)[rows, self.in_dof]
+                    tq[k] = float(J @ d.efc_force[rows])
+                    self.time += dt
         finally:
             d.eq_active[self.hold_id] = 0
         return t, ph, sp, tq

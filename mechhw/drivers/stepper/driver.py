@@ -51,8 +51,8 @@ class StepperDriver(CrankDriver):
 
     def __init__(self, config: DeviceConfig, transport=None, *, move_profile: MoveProfile | None = None,
                  plant=None):
-        """``plant`` (``port = "sim"``): the simulated crank's load table (torque (N,), c2 (N,)),
-        see ``sim.stepper_sim.StepperSim``."""
+        """``plant`` (``port = "sim"``): the MuJoCo crank the simulated motor turns, a
+        ``sim.stepper_sim.CrankModel`` (None: an ideal crank that follows every step)."""
         o: StepperOptions = parse_options(config.options, config.source)
         self.options = o
         self._plant = plant
@@ -298,6 +298,30 @@ class StepperDriver(CrankDriver):
         final = start_steps + int(dirs.astype(np.int64).sum())
         return segs, final
 
+    def _plan(self, t: np.ndarray, phase: np.ndarray, start_steps: int):
+        """``_segments_for`` in a worker thread while this (the I/O) thread keeps the
+        controller's watchdog fed: a long schedule on a loaded host can take longer to plan
+        than ``watchdog_ms``, and a tripped watchdog would refuse the segments."""
+        box: dict = {}
+
+        def work():
+            try:
+                box["result"] = self._segments_for(t, phase, start_steps)
+            except BaseException as e:  # handed to the I/O thread below
+                box["error"] = e
+
+        worker = threading.Thread(target=work, daemon=True, name=f"mechhw-plan-{self.config.name}")
+        worker.start()
+        every = min(0.1, self.watchdog_ms / 4000.0)
+        while True:
+            worker.join(every)
+            if not worker.is_alive():
+                break
+            self._status()
+        if "error" in box:
+            raise box["error"]
+        return box["result"]
+
     def _check_limits(self, t: np.ndarray, phase: np.ndarray) -> None:
         if len(t) < 2:
             return
@@ -316,14 +340,16 @@ class StepperDriver(CrankDriver):
         if st.has(P.FLAG_MOVING):
             self._stop()
             st = self._status()
-        segs, final = self._segments_for(t, phase, st.position)
+        segs, final = self._plan(t, phase, st.position)
         t_end = float(t[-1])
         m0, u0 = st.missed, st.underruns
+        freq = self.sync.freq  # the ticks per second the segments were planned with
         host_start = time.monotonic() + self._lead(segs)
-        base = int(round(self.sync.mcu_at(host_start))) & 0xFFFFFFFF
-        _, data = self.link.transact(P.req_set_clock(base))
+        base_mcu = int(round(self.sync.mcu_at(host_start)))  # unwrapped tick of the schedule's t = 0
+        _, data = self.link.transact(P.req_set_clock(base_mcu & 0xFFFFFFFF))
         qfree = data[0]
         i = 0
+        frames = 0  # QUEUE_STEP exchanges
         dt = 1.0 / self.config.telemetry_hz
         # poll from now on (also during the lead: the firmware watchdog wants traffic);
         # samples are recorded from the first step on
@@ -337,16 +363,18 @@ class StepperDriver(CrankDriver):
             # keep the queue fed; the telemetry waits while less than a second is queued
             while i < len(segs) and qfree > 0 and (
                     time.monotonic() < next_poll or ends[i - 1 if i else 0] - time.monotonic() < 1.0):
-                s = segs[i]
+                # up to SEGMENTS_PER_FRAME segments per exchange, never more than the queue takes
+                batch = segs[i:i + min(P.SEGMENTS_PER_FRAME, qfree)]
                 code, data = self.link.transact(
-                    P.req_queue_step(P.DIR_POSITIVE if s.direction > 0 else P.DIR_NEGATIVE,
-                                     s.interval, s.count, s.add),
+                    P.req_queue_steps([(P.DIR_POSITIVE if s.direction > 0 else P.DIR_NEGATIVE,
+                                        s.interval, s.count, s.add) for s in batch]),
                     accept=(P.RSP_OK, P.RSP_ERR_QUEUE_FULL))
                 if code == P.RSP_ERR_QUEUE_FULL:
                     qfree = 0
                     break
                 qfree = data[0]
-                i += 1
+                i += len(batch)
+                frames += 1
             now = time.monotonic()
             if now < next_poll and i < len(segs) and qfree > 0:
                 continue
@@ -358,9 +386,11 @@ class StepperDriver(CrankDriver):
             tr = now - host_start
             if record is not None and tr >= 0:
                 sample = self._poll()
-                # the time the controller read its position (its clock, through the sync fit):
-                # a host stall around the request then cannot skew command against measurement
-                tr = self.sync.host_at(self.sync.c[-1]) - host_start
+                # the schedule time at which the controller read its position, on its own clock
+                # (the mapping its segments were planned with): a host stall around the request
+                # cannot skew command against measurement, and a refit of the clock sync cannot
+                # move a sample before the previous one
+                tr = (self.sync.c[-1] - base_mcu) / freq
                 record(tr, float(np.interp(tr, t, phase)), sample)
                 st = self._last_status
             else:
@@ -380,16 +410,18 @@ class StepperDriver(CrankDriver):
         if und:
             raise DeviceFault(self.config.name, f"{und} queue underrun(s): the host could not keep the "
                                                 "controller fed, motion timing is wrong")
-        self.last_run = {"segments": len(segs), "missed": (st.missed - m0) & 0xFFFF, "final_steps": final}
+        self.last_run = {"segments": len(segs), "queue_frames": frames, "missed": (st.missed - m0) & 0xFFFF,
+                         "final_steps": final}
 
     def _lead(self, segs: list[Segment]) -> float:
         """Seconds between now and the first step: long enough to queue the early segments.
 
-        The segments that fit the queue are sent one exchange at a time; segment i must
-        be on the controller before it starts, ``starts[i]`` after the first step. An
-        exchange is budgeted at twice the mean round trip plus, on a link that has needed
-        resends, twice its share of resend waits (the resend fraction so far times the
-        second try's timeout).
+        The segments that fit the queue are sent SEGMENTS_PER_FRAME to an exchange;
+        segment i goes out with exchange ``i // SEGMENTS_PER_FRAME + 1`` and must be on
+        the controller before it starts, ``starts[i]`` after the first step. An exchange
+        is budgeted at twice the mean round trip plus, on a link that has needed resends,
+        twice its share of resend waits (the resend fraction so far times the second
+        try's timeout).
         """
         n = min(len(segs), P.QUEUE_SIZE - 2)
         if n == 0:
@@ -398,7 +430,8 @@ class StepperDriver(CrankDriver):
         link = self.link
         resend = link.retransmits / max(link.sent, 1)
         per = 2.0 * max(link.mean_rtt, 0.002) + 2.0 * resend * link.wait_s(1)
-        need = float(np.max((np.arange(n) + 1) * per - starts))
+        exchanges = np.arange(n) // P.SEGMENTS_PER_FRAME + 1
+        need = float(np.max(exchanges * per - starts))
         return self.lead_s + max(0.0, need) + 2 * self.link.wait_s(0)
 
     def _move_to(self, phase: float, velocity_rps: float) -> None:

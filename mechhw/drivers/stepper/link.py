@@ -108,20 +108,26 @@ class Link:
                 t_sent = time.monotonic()
                 deadline = t_sent + wait
                 reply = None
-                while reply is None and time.monotonic() < deadline:
+                # read until the reply, or until the deadline has passed AND a read found the line
+                # empty: a host stalled past the deadline still takes the reply that is waiting
+                while True:
                     bad_before = self.decoder.errors
-                    for rseq, rpl in self.decoder.feed(self._read_some(deadline)):
+                    data = self._read_some(deadline)
+                    for rseq, rpl in self.decoder.feed(data):
                         if len(rpl) < 2:
                             continue
                         if rpl[0] == P.RSP_NAK:
                             self.naks += 1
-                            reply = "nak"
+                            reply = reply if reply is not None else "nak"  # a reply beats a stale NAK
                             continue
                         if rseq == seq:
                             reply = rpl
-                    if reply is None and self.decoder.errors != bad_before:
-                        # a damaged reply: the decoder hunts for the next sync; give the
-                        # rest of it a few ms to drain, then ask again
+                    now = time.monotonic()
+                    if reply is not None or (not data and now >= deadline) or now >= deadline + wait:
+                        break
+                    if self.decoder.errors != bad_before:
+                        # a damaged reply: the decoder resynchronises on the next valid frame;
+                        # give the rest of it a few ms to drain, then ask again
                         deadline = min(deadline, time.monotonic() + 0.008)
                 if reply is None:
                     self.timeouts += 1

@@ -8,13 +8,12 @@
  *   --index-width W     index sensor active for crank phase in [0, W) rev (0.005)
  *   --crank-start P     crank phase at start, rev                 (0.25)
  *   --speed X           simulated seconds per wall second; 0 = unthrottled (1.0)
- *   --pull-out T        motor pull-out torque at standstill, N m (0 = never misses steps)
- *   --no-load-rpm R     motor speed where the pull-out torque falls to zero (0 = flat)
- *   --load T0,C0,T1,C1,...  crank load: torque_Nm and c2_Nms2 at crank phases k/N; the
- *                       torque at crank speed w (rad/s) is torque + c2 w^2 (N m at the crank)
- * A step whose load (at the motor, |load| / ratio) exceeds the pull-out torque at the
- * current step rate is missed: the motor's electrical position moves, the crank does not
- * ("slip" in stats), so the index sensor, driven by the crank, shows it.
+ *   --mjcf FILE --joint NAME --pull-out T [...]  turn the crank of a MuJoCo model: the
+ *                       motor's torque (crank_world.c, options there) drives the crank
+ *                       joint every world tick of simulated time; steps the rotor cannot
+ *                       follow are missed by the physics ("slip" in stats: commanded minus
+ *                       rotor microsteps), and the index sensor reads the MuJoCo crank.
+ *                       Without --mjcf the crank follows every enabled step exactly.
  *
  * UART0 is bridged to a pty by simavr's uart_pty part. stdout carries, first,
  * one line "port: /dev/pts/N" (the pty to open; the /tmp/simavr-uart0 symlink
@@ -56,6 +55,7 @@
 #include "uart_pty.h"
 
 #include "board.h"
+#include "crank_world.h"
 
 #define FREQ 16000000ULL
 
@@ -74,10 +74,6 @@ static double usteps_per_crank_rev;
 static uint8_t step_level, dir_level;
 static uint64_t steps_total, steps_ignored, steps_pos, steps_neg;
 static int64_t motor_pos; /* net microsteps moved (enabled edges only) */
-static int64_t slip; /* microsteps the crank did not follow (missed under load) */
-static double pull_out, no_load_rpm;
-static int load_n;
-static double load_tq[4096], load_c2[4096];
 static uint64_t last_rise, first_step_cycle, last_step_cycle, min_interval = UINT64_MAX;
 static uint64_t min_pulse = UINT64_MAX, min_dir_setup = UINT64_MAX, last_dir_change;
 static uint8_t dir_changed;
@@ -115,9 +111,15 @@ static void drive_index(void)
     avr_raise_irq(index_irq, index_level);
 }
 
+/* the crank now, rev: the MuJoCo crank, or the ideal one that follows every step */
+static double crank_now(void)
+{
+    return cw_active() ? cw_crank_rev() : crank_start + direction * (double)motor_pos / usteps_per_crank_rev;
+}
+
 static void update_index(void)
 {
-    double crank = crank_start + direction * (double)(motor_pos - slip) / usteps_per_crank_rev;
+    double crank = crank_now();
     double frac = crank - floor(crank);
     /* guard against 0.99999999 from rounding at exact multiples */
     if (frac > 1.0 - 1e-9)
@@ -129,40 +131,13 @@ static void update_index(void)
     }
 }
 
-/* 1 if a step after `interval` cycles is missed: the load exceeds the pull-out torque */
-static int step_missed(uint64_t interval)
+/* one world tick: the motor's torque on the MuJoCo crank, then the index from it */
+static avr_cycle_count_t world_tick(struct avr_t *a, avr_cycle_count_t when, void *param)
 {
-    if (pull_out <= 0 || !load_n)
-        return 0;
-    double motor_rps = interval ? (double)FREQ / (double)interval / (steps_per_rev * microsteps) : 0.0;
-    double avail = pull_out * (no_load_rpm > 0 ? 1.0 - motor_rps * 60.0 / no_load_rpm : 1.0);
-    double crank = crank_start + direction * (double)(motor_pos - slip) / usteps_per_crank_rev;
-    double x = (crank - floor(crank)) * load_n;
-    int i0 = (int)x % load_n, i1 = (i0 + 1) % load_n;
-    double f = x - floor(x), w = 2.0 * M_PI * motor_rps / ratio;
-    double tq = load_tq[i0] * (1 - f) + load_tq[i1] * f + (load_c2[i0] * (1 - f) + load_c2[i1] * f) * w * w;
-    return fabs(tq) / ratio > avail;
-}
-
-/* "t0,c0,t1,c1,...": torque and c2 at crank phases k/N */
-static void read_load(const char *text)
-{
-    char *end;
-    const char *p = text;
-    while (load_n < 4096) {
-        double t = strtod(p, &end);
-        if (end == p || *end != ',')
-            break;
-        p = end + 1;
-        double c = strtod(p, &end);
-        if (end == p)
-            break;
-        load_tq[load_n] = t;
-        load_c2[load_n++] = c;
-        if (*end != ',')
-            break;
-        p = end + 1;
-    }
+    (void)param;
+    cw_step(motor_pos, en_active());
+    update_index();
+    return when + (avr_cycle_count_t)llround(cw_tick_s() * (double)a->frequency);
 }
 
 static void step_cb(struct avr_irq_t *irq, uint32_t value, void *param)
@@ -184,7 +159,6 @@ static void step_cb(struct avr_irq_t *irq, uint32_t value, void *param)
         steps_ignored++;
         return;
     }
-    int missed = step_missed(steps_total ? now - last_step_cycle : 0);
     if (steps_total && now - last_step_cycle < min_interval)
         min_interval = now - last_step_cycle;
     if (w_steps && now - w_last < w_min_interval)
@@ -206,11 +180,9 @@ static void step_cb(struct avr_irq_t *irq, uint32_t value, void *param)
     w_last = now;
     if (dir_level) {
         motor_pos++;
-        slip += missed;
         steps_pos++;
     } else {
         motor_pos--;
-        slip -= missed;
         steps_neg++;
     }
     update_index();
@@ -230,7 +202,8 @@ static void dir_cb(struct avr_irq_t *irq, uint32_t value, void *param)
 
 static void print_stats(const char *event)
 {
-    double crank = crank_start + direction * (double)(motor_pos - slip) / usteps_per_crank_rev;
+    double crank = crank_now();
+    long long slip = cw_active() ? (long long)cw_slip_usteps(motor_pos) : 0;
     printf("{\"event\": \"%s\", \"slip\": %lld, \"cycle\": %llu, \"sim_s\": %.9f, \"steps\": %llu, "
            "\"steps_pos\": %llu, \"steps_neg\": %llu, \"ignored\": %llu, \"position\": %lld, "
            "\"crank_rev\": %.9f, \"enabled\": %s, \"index_active\": %s, "
@@ -239,8 +212,8 @@ static void print_stats(const char *event)
            "\"w_steps\": %llu, \"w_first_cycle\": %llu, \"w_last_cycle\": %llu, "
            "\"w_min_interval_cycles\": %llu, \"w_start_cycle\": %llu, \"w_position\": %lld, "
            "\"resets\": %llu, \"lag_total_s\": %.6f, \"lag_max_s\": %.6f, \"state\": %d, "
-           "\"uart_xon\": %d, \"pc\": %u, \"max_rate_hz\": %.3f}\n",
-           event, (long long)slip, (unsigned long long)avr->cycle, (double)avr->cycle / FREQ,
+           "\"uart_xon\": %d, \"pc\": %u, \"max_rate_hz\": %.3f",
+           event, slip, (unsigned long long)avr->cycle, (double)avr->cycle / FREQ,
            (unsigned long long)steps_total, (unsigned long long)steps_pos,
            (unsigned long long)steps_neg, (unsigned long long)steps_ignored,
            (long long)motor_pos, crank, en_active() ? "true" : "false",
@@ -254,6 +227,8 @@ static void print_stats(const char *event)
            (unsigned long long)w_start_cycle, (long long)(motor_pos - w_start_pos),
            (unsigned long long)resets, lag_total_s, lag_max_s, avr->state, pty.xon, avr->pc,
            min_interval == UINT64_MAX ? 0.0 : (double)FREQ / (double)min_interval);
+    cw_print_fields(stdout, motor_pos);
+    printf("}\n");
     fflush(stdout);
 }
 
@@ -270,8 +245,10 @@ static void do_reset(void)
     avr_reset(avr);
     resets++;
     step_level = 0;
-    /* the sensor still sees the crank where it is */
+    /* the sensor still sees the crank where it is; the world keeps turning */
     drive_index();
+    if (cw_active())
+        avr_cycle_timer_register(avr, 1, world_tick, NULL);
 }
 
 /* uart_pty feeds bytes only while it believes the UART said XON. After a reset (ours,
@@ -387,12 +364,8 @@ int main(int argc, char **argv)
             crank_start = atof(v), i++;
         else if (!strcmp(a, "--speed") && v)
             speed = atof(v), i++;
-        else if (!strcmp(a, "--pull-out") && v)
-            pull_out = atof(v), i++;
-        else if (!strcmp(a, "--no-load-rpm") && v)
-            no_load_rpm = atof(v), i++;
-        else if (!strcmp(a, "--load") && v)
-            read_load(v), i++;
+        else if (cw_option(a, v))
+            i++;
         else if (a[0] == '-')
             usage();
         else
@@ -402,6 +375,7 @@ int main(int argc, char **argv)
         usage();
     trace = getenv("STEPPER_SIM_TRACE") && atoi(getenv("STEPPER_SIM_TRACE"));
     usteps_per_crank_rev = (double)steps_per_rev * microsteps * ratio;
+    cw_open(steps_per_rev, microsteps, ratio, direction, crank_start);
 
     /* simavr prints banners on stdout: keep stdout for our own protocol until the
      * port line (they go to stderr meanwhile) */
@@ -456,6 +430,8 @@ int main(int argc, char **argv)
     index_level = 1;
     update_index();
     drive_index();
+    if (cw_active())
+        avr_cycle_timer_register(avr, 1, world_tick, NULL);
 
     signal(SIGTERM, on_signal);
     signal(SIGINT, on_signal);
