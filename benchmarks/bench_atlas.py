@@ -4,7 +4,8 @@ Writes the ``## Motion atlas at scale`` section of benchmarks/RESULTS.md and
 ``docs/img/atlas-scaling.png`` (log-log). Baselines are measured in the same run.
 
     python benchmarks/bench_atlas.py [--sizes 24000,240000,1000000]
-    python benchmarks/bench_atlas.py --saturation [--budget S]
+    python benchmarks/bench_atlas.py --saturation [--budget S] [--compare-curves N]
+    python benchmarks/bench_atlas.py --compare-only [--compare-curves N] [--compare-types ...]
     python benchmarks/bench_atlas.py --explore-speed [--curves N]
 
 0. Exploration speed (``--explore-speed``): curves/s of ``database.explore`` through the
@@ -15,6 +16,9 @@ Writes the ``## Motion atlas at scale`` section of benchmarks/RESULTS.md and
 1. Saturation: every database type explored (2-worker LocalCluster, one task per type) at
    the default radius and at half of it, until ``patience`` probes bring nothing new (the
    paper's stopping rule) or ``--budget`` seconds per type, whichever comes first.
+   Before it, and alone with ``--compare-only``: curves/s of ``explore`` with the linear
+   rejection test (``index_buffer=None``) against the k-d tree index, same run, same seed,
+   the accepted sets compared.
 2. Query: exact top-5 (``curves.nearest``, no approximation) plus the alignment of the 5
    (``placement.align``), against atlases of 24 k (explored), 240 k and 10^6 curves (grown
    synthetically: uniform parameters of the 8 types whose curve closes, not Poisson-disk). Baseline: the
@@ -103,6 +107,23 @@ def reject_speed(types, curves: int, radius: float = D.DEFAULT_RADIUS):
         same = np.array_equal(lin.params, idx.params) and lin.probes == idx.probes
         rows.append((Path(name).stem, idx.accepted, idx.probes, t1 - t0, t2 - t1, same))
     return rows
+
+
+REJECT_HEADING = "## Motion atlas: the Poisson-disk rejection test, linear and indexed"
+
+
+def _speed_lines(speed, curves: int) -> list[str]:
+    lines = [f"Rejection test before and after, same run: `database.explore(type, max_curves={curves}, seed=0)` "
+             "with the linear test (`index_buffer=None`: `database.close_pairs` of every probe against every stored "
+             "curve, the test before the index) and with the k-d tree of lower bounds plus a linear buffer of the "
+             f"newest {DI.BUFFER} (`disk_index.DiskIndex`, the default), one after the other in one process after a "
+             "warm-up; the accepted parameters compared array for array.", "",
+             "| type | curves | probes | linear s | index s | linear curves/s | index curves/s | index / linear "
+             "| same accepted set |", "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for name, n, pr, tl, ti, same in speed:
+        lines.append(f"| {name} | {n} | {pr} | {tl:.1f} | {ti:.1f} | {n / tl:.0f} | {n / ti:.0f} | "
+                     f"{tl / ti:.2f} | {'yes' if same else 'NO'} |")
+    return lines
 
 
 def index_bytes_per_curve(n: int = 64) -> int:
@@ -233,6 +254,8 @@ def main():
     ap.add_argument("--curves", type=int, default=2000, help="explore speed: curves per type")
     ap.add_argument("--compare-curves", type=int, default=8000,
                     help="saturation: also time explore to this many curves, linear test against the index (0: skip)")
+    ap.add_argument("--compare-only", action="store_true",
+                    help="only that comparison, in its own section")
     ap.add_argument("--compare-types", nargs="+", help="saturation: types of that comparison (default fourbar geared_fivebar_r-1)")
     ap.add_argument("--types", nargs="+", help="saturation: these types only (default the 8 database types)")
     ap.add_argument("--radii", default=f"{D.DEFAULT_RADIUS:g},{D.DEFAULT_RADIUS / 2:g}", help="saturation radii")
@@ -262,8 +285,16 @@ def main():
         write_section(SPEED_HEADING, text)
         print(text)
         return
+    cmp_types = args.compare_types or ["fourbar", "geared_fivebar_r-1"]
+    if args.compare_only:
+        speed = reject_speed(cmp_types, args.compare_curves)
+        lines = [REJECT_HEADING, "", f"`python benchmarks/bench_atlas.py {' '.join(sys.argv[1:])}` on {machine()}; "
+                 f"total {time.perf_counter() - t_start:.0f} s.", ""] + _speed_lines(speed, args.compare_curves)
+        text = "\n".join(lines) + "\n"
+        write_section(REJECT_HEADING, text)
+        print(text)
+        return
     if args.saturation:
-        cmp_types = args.compare_types or ["fourbar", "geared_fivebar_r-1"]
         speed = reject_speed(cmp_types, args.compare_curves) if args.compare_curves else []
         sat = saturation(args.budget, args.types, [float(r) for r in args.radii.split(",")])
         names = [Path(t).stem if t.endswith(".toml") else t for t in args.types or []]
@@ -294,16 +325,7 @@ def main():
                          f"{'' if nb is None else f'{n * per / 2**20:.1f} MiB'} | "
                          f"{'' if peak is None else f'{peak / 2**20:.1f} MiB'} |")
         if speed:
-            lines += ["", f"Rejection test before and after, same run: `database.explore(type, max_curves="
-                      f"{args.compare_curves}, seed=0)` with the linear test (`index_buffer=None`: every stored curve "
-                      "bounded for every probe, the test before the index) and with the k-d tree of lower bounds plus "
-                      f"a linear buffer of the newest {DI.BUFFER} (`disk_index.DiskIndex`, the default), one after the "
-                      "other in one process; the accepted parameters compared array for array.", "",
-                      "| type | curves | probes | linear s | index s | linear curves/s | index curves/s | index / linear "
-                      "| same accepted set |", "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
-            for name, n, pr, tl, ti, same in speed:
-                lines.append(f"| {name} | {n} | {pr} | {tl:.1f} | {ti:.1f} | {n / tl:.0f} | {n / ti:.0f} | "
-                             f"{tl / ti:.2f} | {'yes' if same else 'NO'} |")
+            lines += [""] + _speed_lines(speed, args.compare_curves)
         text = "\n".join(lines) + "\n"
         write_section(heading, text)
         print(text)

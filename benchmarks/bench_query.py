@@ -186,18 +186,18 @@ def measure(n: int, args, w):
 
     T = {key: [] for key in ("new", "old", "new_cpu", "old_cpu", "near_cpu")}
     for x, q in zip(tg, qs):
-        best = dict.fromkeys(T, np.inf)
+        best, res = dict.fromkeys(T, np.inf), {}
         for _ in range(args.repeat):  # interleaved; the best of the repeats (the machine is shared)
             for key, fn in (("new", run_new), ("old", run_old)):
                 t0, c0 = time.perf_counter(), time.thread_time()
-                out = fn(x, q)
+                res[key] = fn(x, q)
                 best[key + "_cpu"] = min(best[key + "_cpu"], time.thread_time() - c0)
                 best[key] = min(best[key], time.perf_counter() - t0)
-                res = out if key == "new" else res
             c0 = time.thread_time()
             A.nearest(q, new_db, w, k=5, index=tree)
             best["near_cpu"] = min(best["near_cpu"], time.thread_time() - c0)
-        assert np.array_equal(res[0], out[0]) and np.allclose(res[1], out[1], rtol=1e-12, atol=1e-12)
+        (i_new, d_new), (i_old, d_old) = res["new"], res["old"]
+        assert np.array_equal(i_new, i_old) and np.allclose(d_new, d_old, rtol=1e-12, atol=1e-12)
         for key in T:
             T[key].append(best[key])
     checked = 0

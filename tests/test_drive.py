@@ -15,7 +15,8 @@ from mechhw.design.solver import cycle_phases, simulate  # noqa: E402
 from mechhw.drivers.base import VirtualClock  # noqa: E402
 from mechhw.files.assembly import load_assembly  # noqa: E402
 from mechhw.files.device import load_device_config  # noqa: E402
-from mechhw.jobs.drive import design_load, drive  # noqa: E402
+from mechhw.design.schedule import Dynamics1D  # noqa: E402
+from mechhw.jobs.drive import drive  # noqa: E402
 from mechhw.render.drive import run_plot  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,18 +83,18 @@ def test_too_weak_a_motor_exits_3_before_touching_the_device(tmp_path):
     assert not log.exists()
 
 
-def test_design_load_is_the_constant_speed_torque_at_any_speed():
-    """The simulated servo's built-in load, G + 1/2 M' w^2 (Lagrange form), against the
-    driver torque from the power balance (``driver_torque``, another computation) at 10,
-    20 and 35 rpm; periodic in phase and even in speed."""
+def test_constant_speed_torque_of_the_1dof_model_is_the_power_balance_at_any_speed():
+    """The 1-DOF model the schedules and the bench prediction use, G + 1/2 M' w^2 at constant
+    speed (Lagrange form), against the driver torque from the power balance
+    (``driver_torque``, another computation) at 10, 20 and 35 rpm."""
     traj = simulate(load_assembly(ROOT / "configs" / "examples" / "fourbar.toml"), cycle_phases(90))
-    load = design_load(traj)
+    dyn = Dynamics1D(traj)
+    u = np.asarray(traj.phases, float)
     for rpm in (10.0, 20.0, 35.0):
         want = driver_torque(traj, rpm)
-        got = np.array([load(p, rpm / 60.0) for p in traj.phases])
+        w = np.full_like(u, rpm / 60.0)
+        got = dyn.torque(u, w, np.zeros_like(u))
         assert np.abs(got - want).max() <= 1e-3 * np.abs(want).max()
-    assert load(traj.phases[7] + 3.0, -20.0 / 60.0) == pytest.approx(load(traj.phases[7], 20.0 / 60.0))
-
 
 def test_phase_averaged_residual_removes_zero_mean_ripple_and_keeps_a_repeating_error():
     from mechhw.design import schedule as sc

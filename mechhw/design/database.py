@@ -10,9 +10,10 @@ Assembly per probe; the same for a built-in type and for a type defined in a fil
 hand-written closed forms are only the tests' oracles), describe them in one call, and
 reject every probe closer than the radius to a stored curve or to an earlier accepted probe
 of the same batch (vectorized lower bounds, exact indicators only for the pairs the bounds
-cannot decide; the stored curves are found through a k-d tree of lower bounds plus a linear
-buffer of the newest, ``disk_index``). Infeasible parameters (lock-ups, unmet rows, broken design margins: dead
-points, swivels off their slot; ``ParamType.check_batch``) are counted and skipped. Half of
+cannot decide; the stored curves are found through a k-d tree of lower bounds plus a
+linear buffer of the newest, ``disk_index``). Infeasible parameters (lock-ups, unmet rows,
+broken design margins: dead points, swivels off their slot; ``ParamType.check_batch``) are
+counted and skipped. Half of
 every batch (and every batch when no accepted sample is left to expand) is drawn uniformly
 over the whole box: the paper gives no seeding rule, and with a cap of
 3000 curves the recursion alone would stay near its first seeds. After ``patience`` probes

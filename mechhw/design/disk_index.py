@@ -89,7 +89,8 @@ class DiskIndex:
     ``n_tree`` of them and a linear buffer of the rest.
 
     weights (8,) metric; radius in metric units; ``buffer``: curves kept in the linear part
-    before the tree is rebuilt (``None``: never build a tree, the plain linear test).
+    before the tree is rebuilt (``None``: no tree, every probe against every stored curve by
+    ``database.close_pairs``, the test before this index).
     """
 
     def __init__(self, weights, radius: float, buffer: int | None = BUFFER):
@@ -132,6 +133,11 @@ class DiskIndex:
         if not self.n or not len(d):
             return out
         stored = self.stored
+        if self.buffer == np.inf:  # no index: the plain linear test against every stored curve
+            from mechhw.design.database import close_pairs
+
+            self.peak_bytes = max(self.peak_bytes, 8 * len(d) * self.n)
+            return close_pairs(d, stored, self.w, self.radius).any(axis=1)
         if self.n > self.n_tree:  # the buffer: every pair bounded, as in database.close_pairs
             i, j = _bounded_pairs(d, stored, self.n_tree, self.w, self.radius)
             self.peak_bytes = max(self.peak_bytes, 8 * len(d) * (self.n - self.n_tree))

@@ -189,7 +189,7 @@ def bench(design, device, rpms=(5.0, 10.0, 20.0, 40.0), cycles: float = 2.0, out
         limits = None
     speeds: list[BenchSpeed] = []
     failure: BaseException | None = None
-    with open_device(cfg, traj, design, clock=clock) as drv:
+    with open_device(cfg, design, clock=clock) as drv:
         if calib is not None:
             from mechhw.jobs.calib import check_identity, device_identity
 

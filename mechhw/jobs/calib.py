@@ -140,7 +140,7 @@ def calibrate(device, design=None, out=None, rpms=(12.0, 24.0, 36.0), zero_here:
             from mechhw.files.assembly import load_assembly
 
             traj = simulate(load_assembly(design), steps=360)
-        with open_device(cfg, traj, design, clock=clock) as drv:
+        with open_device(cfg, design, clock=clock) as drv:
             ident = device_identity(drv)
             drv.enable()
             if zero_here:

@@ -7,16 +7,16 @@ prediction: phase tracking error, and the torque the simulation predicts at the 
 motion against the torque the device measured.
 
 This module is where the design meets the drivers: ``open_device`` hands a simulated
-servo its crank load (built here from the design, ``design_load``) and the stepper its
-rest-to-rest move (the design's trapezoid, ``move_profile``) and, simulated, the design's
-MuJoCo model (``sim.stepper_crank``), so the drivers never import the design.
+servo the design's MuJoCo world (``export.world_for_design``), never the design's own
+prediction, and the stepper its rest-to-rest move (the design's trapezoid,
+``move_profile``) and, simulated, the design's MuJoCo model (``sim.stepper_crank``), so the
+drivers never import the design.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -33,9 +33,7 @@ from mechhw.files.device import load_device_config, options_for
 from mechhw.design.gears.noncircular import PhaseProfile
 from mechhw.files.profile import load_profile  # the phase-profile CSV reader (alpha1,alpha2 or input,output)
 
-TWO_PI = 2.0 * np.pi
-
-__all__ = ["DriveResult", "design_load", "drive", "load_profile", "motor_limits", "move_profile", "open_device",
+__all__ = ["DriveResult", "drive", "load_profile", "motor_limits", "move_profile", "open_device",
            "plan", "sim_load", "write_plot"]
 
 
@@ -129,27 +127,6 @@ def plan(traj: Trajectory, cfg: DeviceConfig, kind: str, rpm: float | None, cycl
     raise InputError("--schedule", "", f"unknown schedule '{kind}' (constant, timing, torque-limited)")
 
 
-def design_load(traj: Trajectory) -> LoadTorque:
-    """The crank load of a design at steady speed: ``G(phi) + 1/2 M'(phi) w^2`` (N m).
-
-    ``load(phase_rev, speed_rps)``, phase and speed at the crank: the torque that keeps a
-    rigid one-degree-of-freedom mechanism turning at constant speed (``Dynamics1D`` with
-    no acceleration), periodic over the design's cycle.
-    """
-    dyn = sc.Dynamics1D(traj)
-    t = np.concatenate([dyn.t[-1:] - 1.0, dyn.t, dyn.t[:1] + 1.0])
-    g = np.concatenate([dyn.G[-1:], dyn.G, dyn.G[:1]])
-    c = 0.5 * np.concatenate([dyn.dM[-1:], dyn.dM, dyn.dM[:1]])
-    ratio = dyn.ratio
-
-    def load(phase_rev: float, speed_rps: float) -> float:
-        u = (phase_rev / ratio) % 1.0
-        w = TWO_PI * speed_rps
-        return float(np.interp(u, t, g) + np.interp(u, t, c) * w * w)
-
-    return load
-
-
 def read_torque_csv(path) -> LoadTorque:
     """A speed-independent load from a ``phase,torque_Nm`` CSV (``mechhw simulate``'s torque.csv)."""
     from mechhw.drivers.sim.motor import load_from_table
@@ -173,8 +150,9 @@ def read_torque_csv(path) -> LoadTorque:
         raise InputError(path, "torque_Nm", str(e)) from None
 
 
-def sim_load(path, source: str = "--load", traj: Trajectory | None = None) -> LoadTorque:
-    """A crank load from a file: a torque CSV, or a design TOML (simulated here)."""
+def sim_load(path, source: str = "--load"):
+    """A simulated crank from a file: a torque CSV (``LoadTorque``), or a design TOML (its
+    MuJoCo world, ``export.world_for_design``)."""
     p = Path(path)
     if source not in ("--load", "<load>", "<config>") and not p.is_absolute():
         cand = Path(source).resolve().parent / p
@@ -185,7 +163,9 @@ def sim_load(path, source: str = "--load", traj: Trajectory | None = None) -> Lo
     if p.suffix.lower() == ".csv":
         return read_torque_csv(p)
     if p.suffix.lower() == ".toml":
-        return design_load(traj if traj is not None else simulate(load_assembly(p), steps=360))
+        from mechhw.jobs.export import world_for_design
+
+        return world_for_design(p)  # the design as its MuJoCo model, not its own prediction
     raise InputError(source, "load", f"{path}: expected a torque .csv (phase,torque_Nm) or a design .toml")
 
 
@@ -200,13 +180,13 @@ def move_profile(distance_rev: float, v_max_rps: float, accel_rps2: float, dt: f
     return s.time_s, np.sign(distance_rev) * s.phase
 
 
-def open_device(cfg: DeviceConfig, traj: Trajectory | None = None, design=None, clock=None) -> CrankDriver:
+def open_device(cfg: DeviceConfig, design=None, clock=None) -> CrankDriver:
     """Open the driver of ``cfg`` with what the design gives it.
 
-    A simulated Dynamixel turns ``options.load`` if the device file names one, else the
-    design file ``design`` exported to MuJoCo (``export.world_for_design``: an independent
-    physics world) when mujoco is installed, else the design's own load (``traj``); a
-    stepper gets the design's rest-to-rest move and, simulated with ``[sim]
+    A simulated Dynamixel turns ``options.load`` if the device file names one (``sim_load``),
+    else ``design`` (a design file or an Assembly) exported to MuJoCo
+    (``export.world_for_design``: an independent physics world; MissingExtra without
+    mujoco), else an unloaded crank; a stepper gets the design's rest-to-rest move and, simulated with ``[sim]
     pull_out_torque_Nm``, turns ``design``'s MuJoCo model (``sim.stepper_crank``).
     ``clock`` (a Dynamixel only; a stepper refuses one, ValueError): the driver's clock, e.g.
     ``drivers.base.VirtualClock`` to run a simulated one in simulated time.
@@ -226,14 +206,12 @@ def open_device(cfg: DeviceConfig, traj: Trajectory | None = None, design=None, 
         o = options_for(cfg)
         if o.load is not None:
             kw["plant"] = sim_load(o.load, cfg.source)
-        elif design is not None and importlib.util.find_spec("mujoco") is not None:
+        elif design is not None:
             from mechhw.jobs.export import world_for_design
 
             # [sim] friction is the motor's (the servo applies it); the world takes the mechanism's
             kw["plant"] = world_for_design(design, {k: v for k, v in cfg.sim.items()
                                                     if k in ("backlash_deg", "binding", "torque_noise_Nm", "seed")})
-        elif traj is not None:
-            kw["plant"] = design_load(traj)
     return open_driver(cfg, **kw)
 
 
@@ -241,8 +219,8 @@ def drive(design, device, rpm: float | None = None, kind: str = "constant", cycl
           log=None, profile=None, cal=None, clock=None) -> DriveResult:
     """Simulate ``design`` (an assembly TOML), plan a schedule and run it on ``device``.
 
-    A simulated device (``port = "sim"``) without its own load turns the design's
-    predicted load, so the whole loop runs without hardware. ``clock``: the servo driver's
+    A simulated device (``port = "sim"``) without its own load turns the design's MuJoCo
+    model (``open_device``), so the whole loop runs without hardware. ``clock``: the servo driver's
     clock (default the wall clock; ``drivers.base.VirtualClock`` runs a simulated one in
     simulated time, see ``open_device``).
     """
@@ -259,7 +237,7 @@ def drive(design, device, rpm: float | None = None, kind: str = "constant", cycl
     log = Path(log) if log else None
     if log:
         log.parent.mkdir(parents=True, exist_ok=True)
-    with open_device(cfg, traj, design, clock=clock) as drv:
+    with open_device(cfg, design, clock=clock) as drv:
         drv.enable()
         samples = drv.run_schedule(schedule, log)
     t = np.array([s[0] for s in samples])

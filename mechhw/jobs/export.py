@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mechhw.errors import InputError
+from mechhw.design.assembly import Assembly
+from mechhw.errors import InputError, require
 from mechhw.files.assembly import load_assembly
 from mechhw.files.atomic import write_text
 from mechhw.files.mjcf import MjcfModel, MjcfOptions, assembly_to_mjcf
@@ -99,13 +100,15 @@ def export_mjcf(path, out, check_rpm: float | None = None) -> ExportResult:
     return ExportResult(asm.name, out, model, check)
 
 
-def world_for_design(path, sim: dict | None = None):
-    """The co-simulated MuJoCo plant of the design file ``path``; ``sim`` holds the device
-    file's ``[sim]`` imperfections World accepts (coulomb_friction_Nm, viscous_friction_Nm_s,
-    backlash_deg, binding, torque_noise_Nm, seed)."""
+def world_for_design(design, sim: dict | None = None):
+    """The co-simulated MuJoCo plant of ``design`` (a design file's path, or an Assembly);
+    ``sim`` holds the device file's ``[sim]`` imperfections World accepts
+    (coulomb_friction_Nm, viscous_friction_Nm_s, backlash_deg, binding, torque_noise_Nm, seed).
+    MissingExtra (extra ``sim``) without mujoco."""
+    require("mujoco", "sim")
     from mechhw.drivers.sim.world import World
 
     keys = {"coulomb_friction_Nm", "viscous_friction_Nm_s", "backlash_deg", "binding", "torque_noise_Nm", "seed"}
     opts = {k: v for k, v in (sim or {}).items() if k in keys}
-    model = assembly_to_mjcf(load_assembly(path))
+    model = assembly_to_mjcf(design if isinstance(design, Assembly) else load_assembly(design))
     return World(model.xml, model.crank_joint, **opts)

@@ -424,8 +424,8 @@ def save_profile(alpha1, alpha2, path) -> Path:
 class HardwareSession:
     """A device turning the scene's crank: connect, run at a speed, predicted torque, e-stop.
 
-    ``design``: the design file (a simulated servo then turns its MuJoCo world when mujoco
-    is installed), or None (it turns the scene's own predicted load). Thread-safe as the
+    ``design``: the design file, or None for the scene's assembly as it is; a simulated servo
+    turns the MuJoCo world of either. Thread-safe as the
     driver is: ``run`` blocks (call it from a worker), ``emergency_stop`` from any thread.
     """
 
@@ -443,7 +443,7 @@ class HardwareSession:
         """Open the device and power the motor (DeviceError / InputError on failure)."""
         from mechhw.jobs.drive import open_device
 
-        self.driver = open_device(self.cfg, self.scene.traj, self.design)
+        self.driver = open_device(self.cfg, self.design if self.design is not None else self.scene.assembly)
         self.driver.enable()
 
     def schedule(self, rpm: float, cycles: float, kind: str = "constant", profile=None):

@@ -2,15 +2,13 @@
 
 The load file (``--load``) is turned into a crank plant here and handed to the simulator,
 which never reads design files itself: a design TOML becomes its MuJoCo model
-(``export.world_for_design``) when mujoco is installed, else its predicted load; a torque
-CSV ``phase,torque_Nm`` becomes a ``load(phase_rev, speed_rps)`` callable. The simulated
+(``export.world_for_design``; never the design's own prediction); a torque CSV
+``phase,torque_Nm`` becomes a ``load(phase_rev, speed_rps)`` callable. The simulated
 stepper turns a design only as its MuJoCo model, an MJCF file the harness reads
 (``stepper_crank``).
 """
 
 from __future__ import annotations
-
-import importlib.util
 
 __all__ = ["serve_dxl", "serve_dxl_tcp", "serve_stepper", "stepper_crank"]
 
@@ -21,12 +19,7 @@ def serve_dxl(model: str = "XM430-W350", ids=(1,), baud: int = 1_000_000, load_p
     from mechhw.drivers.sim import dxl_server
     from mechhw.jobs.drive import sim_load
 
-    if load_path and str(load_path).lower().endswith(".toml") and importlib.util.find_spec("mujoco") is not None:
-        from mechhw.jobs.export import world_for_design
-
-        load = world_for_design(load_path)  # the design exported to MuJoCo, not its own prediction
-    else:
-        load = sim_load(load_path, "--load") if load_path else None
+    load = sim_load(load_path, "--load") if load_path else None  # a design: its MuJoCo world
     return dxl_server.serve(model, ids=tuple(ids), baud=baud, load=load, ratio=ratio, out=out)
 
 
@@ -63,12 +56,7 @@ def serve_dxl_tcp(model: str = "XM430-W350", ids=(1,), baud: int = 1_000_000, lo
     from mechhw.drivers.sim import dxl_server
     from mechhw.jobs.drive import sim_load
 
-    if load_path and str(load_path).lower().endswith(".toml") and importlib.util.find_spec("mujoco") is not None:
-        from mechhw.jobs.export import world_for_design
-
-        load = world_for_design(load_path)
-    else:
-        load = sim_load(load_path, "--load") if load_path else None
+    load = sim_load(load_path, "--load") if load_path else None  # a design: its MuJoCo world
     with dxl_server.start_sim(model, ids=tuple(ids), baud=baud, load=load, ratio=ratio) as srv:
         def check():
             if srv.error is not None:
@@ -78,7 +66,7 @@ def serve_dxl_tcp(model: str = "XM430-W350", ids=(1,), baud: int = 1_000_000, lo
 
 
 def stepper_crank(design, crank_start: float = 0.25):
-    """The design file exported to MuJoCo as the crank a simulated stepper turns.
+    """The design (a design file or an Assembly) exported to MuJoCo as the crank a simulated stepper turns.
 
     A context manager yielding a ``stepper_sim.CrankModel``: the MJCF in a temporary file
     (the harness reads it when it starts, so open the simulator inside the ``with``), its
@@ -90,6 +78,7 @@ def stepper_crank(design, crank_start: float = 0.25):
     import tempfile
     from pathlib import Path
 
+    from mechhw.design.assembly import Assembly
     from mechhw.drivers.sim.stepper_sim import CrankModel
     from mechhw.drivers.sim.world import World
     from mechhw.errors import InputError
@@ -97,7 +86,7 @@ def stepper_crank(design, crank_start: float = 0.25):
     from mechhw.files.atomic import write_text
     from mechhw.files.mjcf import assembly_to_mjcf
 
-    model = assembly_to_mjcf(load_assembly(design))
+    model = assembly_to_mjcf(design if isinstance(design, Assembly) else load_assembly(design))
     if abs(model.driver_ratio - 1.0) > 1e-12:
         raise InputError(str(design), "driver.ratio", "the simulated stepper turns the crank joint itself: "
                                                       f"needs driver ratio 1, got {model.driver_ratio:g}")

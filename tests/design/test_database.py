@@ -284,19 +284,19 @@ def test_disk_index_finds_every_stored_curve_within_the_radius():
     assert not DiskIndex(W, 0.3).close_any(probes).any()
 
 
-@pytest.mark.parametrize("radius", [D.DEFAULT_RADIUS, D.DEFAULT_RADIUS / 2])
-def test_indexed_exploration_accepts_what_the_linear_test_accepts(radius):
+@pytest.mark.parametrize("radius, half_width", [(D.DEFAULT_RADIUS, 0.06), (D.DEFAULT_RADIUS / 2, 0.035)])
+def test_indexed_exploration_accepts_what_the_linear_test_accepts(radius, half_width):
     """Same seed, same box: the k-d tree index (small buffer, so the tree serves most of the
     run) accepts exactly the probes the linear test accepts, to saturation of a small box;
     and no two stored curves are closer than the radius (brute force over all pairs)."""
     mt = M.get("fourbar")
-    lo = mt.default - 0.04 * (mt.upper - mt.lower)
-    hi = mt.default + 0.04 * (mt.upper - mt.lower)
-    kw = dict(max_curves=None, seed=2, radius=radius, lower=lo, upper=hi, patience=3 * 384)
+    lo = mt.default - half_width * (mt.upper - mt.lower)
+    hi = mt.default + half_width * (mt.upper - mt.lower)
+    kw = dict(max_curves=None, seed=2, radius=radius, lower=lo, upper=hi, batch=192, patience=3 * 192)
     lin = D.explore("fourbar", index_buffer=None, **kw)
     idx = D.explore("fourbar", index_buffer=48, **kw)
     assert idx.saturated and lin.saturated
-    assert idx.accepted > 150  # the tree was rebuilt several times
+    assert idx.accepted > 120  # the tree was rebuilt at least twice
     np.testing.assert_array_equal(idx.params, lin.params)
     np.testing.assert_array_equal(idx.curves, lin.curves)
     assert (idx.probes, idx.infeasible, idx.rejected, idx.batches) == (lin.probes, lin.infeasible, lin.rejected,

@@ -58,8 +58,10 @@ def test_driver_contract(path):
     _requirements(cfg.kind)
     assert (cfg.ratio, cfg.direction, cfg.zero_offset) == (1.0, 1, 0.0)  # _position_rev assumes these
     traj = simulate(load_assembly(CRANK), steps=360)
-    # the servo and its driver run in simulated time (the stepper's firmware runs in simavr, in real time)
-    drv = open_device(cfg, traj, clock=VirtualClock() if cfg.kind == "dynamixel" else None)
+    # the servo turns the crank's MuJoCo world in simulated time, its driver on the same clock;
+    # the stepper's firmware runs in simavr, in real time, on its unloaded crank
+    servo = cfg.kind == "dynamixel"
+    drv = open_device(cfg, CRANK if servo else None, clock=VirtualClock() if servo else None)
     try:
         drv.enable()
         drv.home()

@@ -200,3 +200,121 @@ def test_link_takes_a_waiting_reply_after_the_host_stalled_past_its_deadline(mon
     # the reply was in the buffer when the stalled host looked again: no timeout, no resend
     assert (code, data) == (P.RSP_OK, bytes((42,)))
     assert port.writes == 1 and link.timeouts == 0 and link.retransmits == 0
+
+
+def _synced(clock0: int = 0x10000000, n: int = 12, dt: float = 0.05) -> ClockSync:
+    """A ClockSync fed ``n`` exact samples of a 16 MHz clock ``dt`` s apart (host from 10 s)."""
+    cs = ClockSync()
+    for k in range(n):
+        cs.add(10.0 + dt * k, (clock0 + k * int(dt * P.TICK_HZ)) & 0xFFFFFFFF)
+    return cs
+
+
+def test_a_clock_that_stood_still_is_behind_and_re_anchors_exactly():
+    cs = _synced()
+    host_last, c_last = cs.t[-1], cs.c[-1]
+    # the simulator was starved: 0.7 s of host time, only 0.1 s of MCU time
+    host, raw = host_last + 0.7, (c_last + int(0.1 * P.TICK_HZ)) & 0xFFFFFFFF
+    chk = cs.check(host, raw, slack_s=0.002)
+    assert chk.kind == "behind" and not chk.fault
+    assert chk.miss_s == pytest.approx(-0.6, abs=1e-9) and chk.since_last_s == pytest.approx(0.1, abs=1e-9)
+    cs.reanchor(host, raw)
+    assert cs.reanchors == 1 and cs.reanchored_s == pytest.approx(0.6, abs=1e-9)
+    # from here the fit maps host time to the clock that runs on from the new anchor
+    assert cs.mcu_at(host + 0.3) == pytest.approx(c_last + 0.4 * P.TICK_HZ, abs=1)
+    assert cs.check(host + 0.3, (c_last + int(0.4 * P.TICK_HZ)) & 0xFFFFFFFF).kind == "ok"
+
+
+def test_a_lag_within_the_jump_bound_is_absorbed_not_re_anchored():
+    cs = _synced()
+    host, raw = cs.t[-1] + 0.3, (cs.c[-1] + int(0.1 * P.TICK_HZ)) & 0xFFFFFFFF  # 0.2 s late < 0.25 s
+    assert cs.check(host, raw).kind == "ok"
+
+
+def test_a_clock_behind_across_its_wrap_is_still_monotone():
+    cs = _synced(clock0=0xFFFFFFFF - int(0.6 * P.TICK_HZ))  # wraps 0.05 s after the last sample
+    c_last = cs.c[-1]
+    host, raw = cs.t[-1] + 1.0, (c_last + int(0.2 * P.TICK_HZ)) & 0xFFFFFFFF  # past the wrap, 0.8 s late
+    assert raw < cs._last_raw
+    chk = cs.check(host, raw)
+    assert chk.kind == "behind" and chk.since_last_s == pytest.approx(0.2, abs=1e-9)
+    assert cs.reanchor(host, raw) == c_last + int(0.2 * P.TICK_HZ)
+
+
+def test_a_clock_that_restarted_is_a_fault_from_below_and_above_two_to_the_31():
+    # below 2^31 a restart near 0 goes backwards
+    cs = _synced(clock0=0x10000000)
+    chk = cs.check(cs.t[-1] + 0.05, int(0.01 * P.TICK_HZ))
+    assert chk.kind == "backwards" and chk.fault and chk.since_last_s == pytest.approx(-0x10000000 / P.TICK_HZ
+                                                                                        - 0.55 + 0.01, abs=1e-6)
+    # above it, a restart reads as a wrap: far ahead of the prediction
+    cs = _synced(clock0=0xC0000000)
+    chk = cs.check(cs.t[-1] + 0.05, int(0.01 * P.TICK_HZ))
+    assert chk.kind == "ahead" and chk.fault
+    assert chk.miss_s == pytest.approx(((1 << 32) + 0.01 * P.TICK_HZ - (0xC0000000 + 12 * 0.05 * P.TICK_HZ))
+                                       / P.TICK_HZ, abs=1e-6)
+
+
+def _fake_driver(monkeypatch, clock0: int):
+    from mechhw.drivers.stepper import driver as D
+    from mechhw.drivers.stepper import link as L
+    from tests.fakes.stepper_fixtures import FakeController, FakeTime
+
+    clock = FakeTime()
+    monkeypatch.setattr(D, "time", clock)
+    monkeypatch.setattr(L, "time", clock)
+    fake = FakeController(clock, clock0=clock0)
+    cfg = DeviceConfig(name="fake-stepper", kind="stepper", port="none", baud=250000, ratio=1.0, direction=1,
+                       zero_offset=0.0, max_rpm=120.0, max_accel=4.0, telemetry_hz=50.0,
+                       options={"steps_per_rev": 200, "microsteps": 16, "keepalive_s": 0})
+    return StepperDriver(cfg, transport=fake, move_profile=move_profile), fake, clock
+
+
+def test_driver_re_anchors_a_starved_controller_and_counts_it_in_last_run(monkeypatch):
+    from mechhw.drivers.stepper import driver as D
+
+    drv, fake, clock = _fake_driver(monkeypatch, 0x10000000)
+    try:
+        drv.enable()
+        clock.advance(0.3)
+        drv.telemetry()
+        fake.lag_s += 0.6  # the controller's clock stood still for 0.6 s of the next 0.7 s
+        clock.advance(0.7)
+        drv.telemetry()  # no fault
+        assert drv.sync.reanchors == 1 and drv.sync.reanchored_s == pytest.approx(0.6, abs=0.01)
+        # a move during which the controller is starved once more
+        stalled = []
+        real_sleep = clock.sleep
+
+        def sleep(s):
+            real_sleep(s)
+            if not stalled and fake.position + fake._played(fake.mcu())[0] > 800:
+                stalled.append(fake.mcu())
+                fake.lag_s += 0.5
+                clock.advance(0.6)
+
+        monkeypatch.setattr(D.time, "sleep", sleep)
+        drv.move_to(1.0, 1.0)
+        assert stalled
+        assert drv.last_run["clock_reanchors"] == 1 and drv.last_run["clock_lag_s"] == pytest.approx(0.5, abs=0.02)
+        assert drv.last_run["final_steps"] == 3200 and drv.telemetry().extra["position_steps"] == 3200
+    finally:
+        drv.close()
+
+
+@pytest.mark.parametrize("clock0", [0x10000000, 0xC0000000])
+def test_driver_faults_on_a_controller_clock_that_restarted(monkeypatch, clock0):
+    from mechhw.errors import DeviceFault
+
+    drv, fake, clock = _fake_driver(monkeypatch, clock0)
+    try:
+        drv.enable()
+        clock.advance(0.3)
+        drv.telemetry()
+        fake.restart()  # same session (the link cannot tell): only the clock says so
+        clock.advance(0.05)
+        with pytest.raises(DeviceFault, match=r"fake-stepper: controller clock (went back|jumped ahead) by .* reset"):
+            drv.telemetry()
+        assert drv.sync.reanchors == 0
+    finally:
+        drv.close()

@@ -217,7 +217,7 @@ def test_homing_on_the_index(raw, sim):
 def test_homing_fails_without_a_sensor():
     require_toolchain()
     with StepperSim(index_width=0.0) as s:
-        c = RawClient(s.port)
+        c = RawClient(s.port, sim=s)
         c.ok(P.req_connect(1))
         c.ok(P.req_enable(True))
         c.ok(P.req_home(P.DIR_POSITIVE, 200, 3000))
@@ -252,10 +252,12 @@ def test_watchdog_stops_the_motor_when_the_host_falls_silent(raw, sim, timeout_m
     raw.ok(P.req_queue_step(P.DIR_POSITIVE, 1600, 60000, 0))  # 6 s of motion at 10 kHz
     time.sleep(0.1)
     raw.status()  # the last frame the host sends
-    silent = sim.stats()  # taken after that frame arrived
-    time.sleep(timeout_ms / 1000 + 0.6)
+    silent = sim.stats()["last_rx_cycle"]  # the cycle its last byte entered the UART
+    # wait in simulated time, on the control channel: a starved harness cannot shorten it
+    wait_cycles(sim, silent + (timeout_ms + 600) * TICK // 1000)
     s = sim.stats()
-    stopped_after = (s["last_step_cycle"] - silent["cycle"]) / TICK
+    assert s["last_rx_cycle"] == silent  # the line stayed silent
+    stopped_after = (s["last_step_cycle"] - silent) / TICK
     assert s["steps"] < 60000
     assert timeout_ms / 1000 - 0.1 < stopped_after <= timeout_ms / 1000
     assert s["enabled"] is False

@@ -15,6 +15,13 @@ the index sensor reads the MuJoCo crank. Non-circular gear pairs (the export's
 does (stats ``noncircular``). The harness links the MuJoCo C library of the
 ``mujoco`` pip wheel (extra ``sim``); without it only the ideal, unloaded crank is built.
 
+The harness paces AVR time to the wall clock, so it needs a steady share of a core (about
+15 % of one); beside CPU-bound processes at normal priority it is starved and AVR time falls
+behind wall time. ``StepperSim`` therefore asks for SCHED_RR at a small priority
+(``rt_priority``) and, where the OS refuses that, for a lower nice value (``nice``); where both
+are refused it runs as started. Stats ``sched`` says which it got; ``lag_total_s``,
+``lag_max_s`` and ``lag_events`` how much wall time it fell behind all the same.
+
 Needs avr-gcc/avr-libc (firmware) and libsimavr-dev/libelf-dev (harness).
 """
 
@@ -130,7 +137,11 @@ class StepperSim:
 
     Parameters mirror the harness options: ``steps_per_rev``, ``microsteps``,
     ``ratio`` (motor rev per crank rev), ``direction``, ``index_width`` and ``crank_start`` (crank
-    rev), ``speed`` (simulated s per wall s; 0 = unthrottled). ``crank`` (a CrankModel) with
+    rev), ``speed`` (simulated s per wall s; 0 = unthrottled). ``rt_priority``: SCHED_RR priority
+    (1..99) to ask for when paced (0: never), ``nice``: the nice value to ask for when that is
+    refused (0: none); stats ``sched`` (``"rr"``, ``"nice"`` or ``"normal"``) says which was
+    granted. ``catch_up_s``: a lag behind wall time up to this is caught up, a longer one is
+    given up (stats ``lag_*``). ``crank`` (a CrankModel) with
     ``motor`` (a StepperMotor): the motor turns that MuJoCo crank (stats ``world``,
     ``crank_rev`` from MuJoCo, ``slip`` commanded minus rotor microsteps, ``slip_periods``);
     without them the crank follows every enabled step exactly.
@@ -139,9 +150,13 @@ class StepperSim:
     def __init__(self, steps_per_rev: int = 200, microsteps: int = 16, ratio: float = 1.0, direction: int = 1,
                  index_width: float = 0.005, crank_start: float = 0.25, speed: float = 1.0,
                  elf: Path | None = None, stderr=None, crank: CrankModel | None = None,
-                 motor: StepperMotor | None = None):
+                 motor: StepperMotor | None = None, rt_priority: int = 5, nice: int = -10,
+                 catch_up_s: float = 0.05):
+        if not 0 <= int(rt_priority) <= 99:
+            raise DeviceError("stepper-sim", f"rt_priority must be 0..99, got {rt_priority}")
         self.options = dict(steps_per_rev=steps_per_rev, microsteps=microsteps, ratio=ratio, direction=direction,
-                            index_width=index_width, crank_start=crank_start, speed=speed)
+                            index_width=index_width, crank_start=crank_start, speed=speed,
+                            rt_priority=int(rt_priority), nice=int(nice), catch_up_s=float(catch_up_s))
         if crank is not None and (motor is None or not motor.pull_out_Nm > 0):
             raise DeviceError("stepper-sim", "turning a MuJoCo crank needs the motor's pull-out torque > 0 "
                                              "([sim] pull_out_torque_Nm)")
@@ -162,7 +177,9 @@ class StepperSim:
         args = [str(harness), "--steps-per-rev", str(o["steps_per_rev"]), "--microsteps", str(o["microsteps"]),
                 "--ratio", repr(float(o["ratio"])), "--direction", str(int(o["direction"])),
                 "--index-width", repr(float(o["index_width"])),
-                "--crank-start", repr(float(o["crank_start"])), "--speed", repr(float(o["speed"]))]
+                "--crank-start", repr(float(o["crank_start"])), "--speed", repr(float(o["speed"])),
+                "--rt-priority", str(o["rt_priority"]), "--nice", str(o["nice"]),
+                "--catch-up", repr(o["catch_up_s"])]
         if self.crank is not None:
             args += ["--mjcf", str(self.crank.mjcf), "--joint", self.crank.joint] + self.motor.args()
             if self.crank.qpos is not None:
@@ -206,7 +223,8 @@ class StepperSim:
         return json.loads(line)
 
     def stats(self) -> dict:
-        """Pin-level counters: steps, position (microsteps), cycle times, EN state, ..."""
+        """Pin-level counters: steps, position (microsteps), cycle times, EN state, ...; the
+        scheduling granted (``sched``) and the wall time lost behind the clock (``lag_*``)."""
         return self._command("stats")
 
     def mark(self) -> dict:

@@ -1,21 +1,49 @@
 """Clock sync of the stepper controller: the MCU clock against host time (Klipper style).
 
-Used to place queued steps at host times and to detect clock jumps (a reset controller).
+Used to place queued steps at host times and to tell a controller whose clock went back (a
+reset one, or another device) from one whose clock only fell behind the prediction while
+running on (a starved simulator, a stalled host): the first is a fault, the second re-anchors
+the fit (``check``, ``reanchor``).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
 from mechhw.firmware import protocol as P
 
 
+@dataclasses.dataclass(frozen=True)
+class ClockCheck:
+    """How a new clock sample sits against the prediction.
+
+    ``kind``: ``"ok"`` (within ``max_jump_s`` plus the sample's own uncertainty),
+    ``"behind"`` (later than that, but the clock ran on from the last sample: a starved
+    simulator, a stalled host), ``"ahead"`` (the clock ran faster than time, or restarted
+    near 0 from above 2^31 ticks, which reads as a wrap) or ``"backwards"`` (below the last
+    sample: restarted). ``miss_s``: sample minus prediction, s; ``since_last_s``: MCU seconds
+    from the last sample (negative when backwards).
+    """
+
+    kind: str
+    miss_s: float
+    since_last_s: float
+
+    @property
+    def fault(self) -> bool:
+        return self.kind in ("ahead", "backwards")
+
+
 class ClockSync:
     """Linear fit ``mcu_ticks = offset + freq * (host_s - t0)`` over recent samples.
 
     Samples are (host time at the midpoint of the request, 32-bit MCU clock of the
-    reply); the MCU clock is unwrapped to 64 bits here. ``max_jump_s`` bounds how
-    far a new sample may sit from the prediction before it is a fault.
+    reply); the MCU clock is unwrapped to 64 bits here (at most one wrap, 268 s at
+    16 MHz, between samples). ``max_jump_s`` bounds how far a new sample may sit from
+    the prediction before ``check`` calls it more than noise. ``reanchors`` and
+    ``reanchored_s`` count the re-anchorings and the lag (s) they absorbed.
     """
 
     def __init__(self, nominal_hz: float = P.TICK_HZ, window: int = 24, max_jump_s: float = 0.25):
@@ -29,6 +57,8 @@ class ClockSync:
         self.t0 = 0.0
         self.offset = 0.0
         self.freq = self.nominal_hz
+        self.reanchors = 0
+        self.reanchored_s = 0.0
 
     def unwrap(self, raw: int) -> int:
         if self._last_raw is not None and raw < self._last_raw and self._last_raw - raw > 0x80000000:
@@ -36,15 +66,47 @@ class ClockSync:
         self._last_raw = raw
         return raw + (self._wraps << 32)
 
+    def _peek(self, raw: int) -> int:
+        """``raw`` unwrapped as ``unwrap`` would, without committing it."""
+        wraps = self._wraps
+        if self._last_raw is not None and raw < self._last_raw and self._last_raw - raw > 0x80000000:
+            wraps += 1
+        return raw + (wraps << 32)
+
     def residual_s(self, host_s: float, raw: int) -> float:
         """Seconds by which a new sample misses the current prediction (no update)."""
         if not self.c:
             return 0.0
-        wraps = self._wraps
-        if self._last_raw is not None and raw < self._last_raw and self._last_raw - raw > 0x80000000:
-            wraps += 1
-        c = raw + (wraps << 32)
-        return (c - self.mcu_at(host_s)) / self.freq
+        return (self._peek(raw) - self.mcu_at(host_s)) / self.freq
+
+    def check(self, host_s: float, raw: int, slack_s: float = 0.0) -> ClockCheck:
+        """Classify a new sample (no update). ``slack_s``: the sample's own uncertainty, s
+        (the request's round trip: the reply's clock was read somewhere within it)."""
+        if len(self.c) < 2:
+            return ClockCheck("ok", 0.0, 0.0)
+        c = self._peek(raw)
+        miss = (c - self.mcu_at(host_s)) / self.freq
+        since = (c - self.c[-1]) / self.freq
+        tol = self.max_jump_s + slack_s
+        if since < 0:
+            kind = "backwards"
+        elif miss > tol:
+            kind = "ahead"
+        elif miss < -tol:
+            kind = "behind"
+        else:
+            kind = "ok"
+        return ClockCheck(kind, miss, since)
+
+    def reanchor(self, host_s: float, raw: int) -> int:
+        """Drop the fit and start it again from this sample (a clock that fell behind while
+        running on); the unwrapping carries on. Returns the unwrapped tick."""
+        lag = -self.residual_s(host_s, raw)
+        self.t.clear()
+        self.c.clear()
+        self.reanchors += 1
+        self.reanchored_s += max(0.0, lag)
+        return self.add(host_s, raw)
 
     def add(self, host_s: float, raw: int) -> int:
         c = self.unwrap(raw)

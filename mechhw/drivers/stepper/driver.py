@@ -194,12 +194,19 @@ class StepperDriver(CrankDriver):
         t1 = time.monotonic()
         st = P.parse_status(data)
         tm = 0.5 * (t0 + t1)
-        if len(self.sync.c) >= 2:
-            miss = self.sync.residual_s(tm, st.clock)
-            if abs(miss) > self.sync.max_jump_s + (t1 - t0):
-                raise DeviceFault(self.config.name, f"controller clock jumped by {miss * 1000:.1f} ms: "
-                                                    "it was reset or is not the device it was")
-        self.sync.add(tm, st.clock)
+        chk = self.sync.check(tm, st.clock, slack_s=t1 - t0)
+        if chk.kind == "backwards":
+            raise DeviceFault(self.config.name, f"controller clock went back by {-chk.since_last_s * 1000:.1f} ms: "
+                                                "it was reset or is not the device it was")
+        if chk.kind == "ahead":
+            raise DeviceFault(self.config.name, f"controller clock jumped ahead by {chk.miss_s * 1000:.1f} ms: "
+                                                "it was reset or is not the device it was")
+        if chk.kind == "behind":
+            # the clock ran on but fell behind the prediction (a starved simulator, a stalled
+            # host): the old fit no longer maps host time to it, start it again from here
+            self.sync.reanchor(tm, st.clock)
+        else:
+            self.sync.add(tm, st.clock)
         self._last_status = st
         return st
 
@@ -246,16 +253,20 @@ class StepperDriver(CrankDriver):
                    "flags": "|".join(st.flag_names())})
 
     def _wait_idle(self, timeout_s: float) -> P.Status:
+        """Poll until the motion ends; a timeout once ``timeout_s`` passed on both the host's
+        clock and the controller's (a controller that lags the host gets its own time)."""
         deadline = time.monotonic() + timeout_s
+        c0 = None
         while True:
             st = self._status()
+            c0 = self.sync.c[-1] if c0 is None else c0
             if not st.has(P.FLAG_MOVING) and not st.has(P.FLAG_HOMING):
                 return st
             self._require_enabled(st)
             if self._stop_request.is_set():
                 self._stop()
                 return self._status()
-            if time.monotonic() > deadline:
+            if time.monotonic() > deadline and (self.sync.c[-1] - c0) / self.sync.freq > timeout_s:
                 raise DeviceTimeout(self.config.name, f"motion did not finish within {timeout_s:.1f} s")
             time.sleep(0.01)
 
@@ -343,6 +354,7 @@ class StepperDriver(CrankDriver):
         segs, final = self._plan(t, phase, st.position)
         t_end = float(t[-1])
         m0, u0 = st.missed, st.underruns
+        r0, lag0 = self.sync.reanchors, self.sync.reanchored_s
         freq = self.sync.freq  # the ticks per second the segments were planned with
         host_start = time.monotonic() + self._lead(segs)
         base_mcu = int(round(self.sync.mcu_at(host_start)))  # unwrapped tick of the schedule's t = 0
@@ -400,7 +412,9 @@ class StepperDriver(CrankDriver):
                 self._require_enabled(st)
             if i >= len(segs) and not st.has(P.FLAG_MOVING) and tr >= t_end:
                 break
-            if now > done_deadline:
+            # overrun: 2 s past the end on the controller's clock (which a starved simulator
+            # runs late against the host's) as well as on the host's
+            if now > done_deadline and (self.sync.c[-1] - base_mcu) / freq > t_end + 2.0:
                 raise DeviceTimeout(self.config.name, "motion overran its schedule by 2 s")
             next_poll = max(next_poll + dt, now + 0.25 * dt)
         if st.position != final:
@@ -411,7 +425,8 @@ class StepperDriver(CrankDriver):
             raise DeviceFault(self.config.name, f"{und} queue underrun(s): the host could not keep the "
                                                 "controller fed, motion timing is wrong")
         self.last_run = {"segments": len(segs), "queue_frames": frames, "missed": (st.missed - m0) & 0xFFFF,
-                         "final_steps": final}
+                         "final_steps": final, "clock_reanchors": self.sync.reanchors - r0,
+                         "clock_lag_s": self.sync.reanchored_s - lag0}
 
     def _lead(self, segs: list[Segment]) -> float:
         """Seconds between now and the first step: long enough to queue the early segments.

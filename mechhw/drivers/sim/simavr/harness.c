@@ -8,6 +8,13 @@
  *   --index-width W     index sensor active for crank phase in [0, W) rev (0.005)
  *   --crank-start P     crank phase at start, rev                 (0.25)
  *   --speed X           simulated seconds per wall second; 0 = unthrottled (1.0)
+ *   --rt-priority N     run under SCHED_RR at priority N (1..99) when the OS allows it, else
+ *                       --nice; 0 = do not ask (0). Set before simavr's threads start, so
+ *                       uart_pty's thread inherits it. Never with --speed 0 (it would spin).
+ *   --nice N            nice value to ask for when SCHED_RR is refused or not asked (0)
+ *   --catch-up S        a lag behind the wall clock up to S seconds is caught up by running
+ *                       unthrottled; a larger one is given up: the pacing restarts from now,
+ *                       so AVR time falls behind wall time by it (stats lag_*) (0.05)
  *   --mjcf FILE --joint NAME --pull-out T [...]  turn the crank of a MuJoCo model: the
  *                       motor's torque (crank_world.c, options there) drives the crank
  *                       joint every world tick of simulated time; steps the rotor cannot
@@ -25,6 +32,11 @@
  *   quit    exit (also on EOF or SIGTERM); a final stats line is printed
  * simavr's own messages go to stderr.
  *
+ * Scheduling: stats "sched" is "rr" (SCHED_RR, "sched_priority"), "nice" ("nice") or
+ * "normal", whichever the harness got. "lag_total_s", "lag_max_s", "lag_events": the wall time
+ * given up behind the clock (a starved harness), see --catch-up. "last_rx_cycle": the cycle at
+ * which the last byte from the host entered the AVR's UART (0: none yet).
+ *
  * Pin-level truth (independent of what the firmware reports): every rising edge
  * of STEP while EN is low (driver enabled) moves the motor one microstep in the
  * direction given by DIR (high = positive). Edges while EN is high are counted
@@ -37,11 +49,13 @@
 #include <fcntl.h>
 #include <math.h>
 #include <poll.h>
+#include <sched.h>
 #include <signal.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -84,7 +98,14 @@ static uint64_t resets;
 static uint64_t w_steps, w_first, w_last, w_min_interval = UINT64_MAX, w_start_cycle;
 static int64_t w_start_pos;
 /* throttle */
-static double lag_total_s, lag_max_s;
+static double lag_total_s, lag_max_s, catch_up_s = 0.05;
+static uint64_t lag_events;
+/* scheduling asked for and got */
+static int rt_priority, nice_value;
+static const char *sched_got = "normal";
+static int sched_prio_got, nice_got;
+/* host -> AVR bytes */
+static uint64_t last_rx_cycle, rx_bytes;
 
 static double wall_now(void)
 {
@@ -211,8 +232,9 @@ static void print_stats(const char *event)
            "\"min_pulse_cycles\": %llu, \"min_dir_setup_cycles\": %llu, "
            "\"w_steps\": %llu, \"w_first_cycle\": %llu, \"w_last_cycle\": %llu, "
            "\"w_min_interval_cycles\": %llu, \"w_start_cycle\": %llu, \"w_position\": %lld, "
-           "\"resets\": %llu, \"lag_total_s\": %.6f, \"lag_max_s\": %.6f, \"state\": %d, "
-           "\"uart_xon\": %d, \"pc\": %u, \"max_rate_hz\": %.3f",
+           "\"resets\": %llu, \"lag_total_s\": %.6f, \"lag_max_s\": %.6f, \"lag_events\": %llu, \"state\": %d, "
+           "\"uart_xon\": %d, \"pc\": %u, \"max_rate_hz\": %.3f, \"sched\": \"%s\", \"sched_priority\": %d, "
+           "\"nice\": %d, \"last_rx_cycle\": %llu, \"rx_bytes\": %llu",
            event, slip, (unsigned long long)avr->cycle, (double)avr->cycle / FREQ,
            (unsigned long long)steps_total, (unsigned long long)steps_pos,
            (unsigned long long)steps_neg, (unsigned long long)steps_ignored,
@@ -225,8 +247,10 @@ static void print_stats(const char *event)
            (unsigned long long)w_steps, (unsigned long long)w_first, (unsigned long long)w_last,
            (unsigned long long)(w_min_interval == UINT64_MAX ? 0 : w_min_interval),
            (unsigned long long)w_start_cycle, (long long)(motor_pos - w_start_pos),
-           (unsigned long long)resets, lag_total_s, lag_max_s, avr->state, pty.xon, avr->pc,
-           min_interval == UINT64_MAX ? 0.0 : (double)FREQ / (double)min_interval);
+           (unsigned long long)resets, lag_total_s, lag_max_s, (unsigned long long)lag_events, avr->state,
+           pty.xon, avr->pc, min_interval == UINT64_MAX ? 0.0 : (double)FREQ / (double)min_interval,
+           sched_got, sched_prio_got, nice_got, (unsigned long long)last_rx_cycle,
+           (unsigned long long)rx_bytes);
     cw_print_fields(stdout, motor_pos);
     printf("}\n");
     fflush(stdout);
@@ -272,6 +296,37 @@ static void watch_uart_enable(void)
         avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON), 1);
         xoff_since = 0;
     }
+}
+
+/* a byte from the host enters the AVR's UART (uart_pty raises the input IRQ as it feeds it) */
+static void rx_cb(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)value;
+    (void)param;
+    last_rx_cycle = avr->cycle;
+    rx_bytes++;
+}
+
+/* SCHED_RR at rt_priority, else the nice value asked for, else as started; records what it got.
+ * A paced harness needs a steady ~15 % of a core: at normal priority beside CPU hogs it is
+ * starved and falls behind the wall clock. */
+static void raise_priority(void)
+{
+    if (rt_priority > 0 && speed > 0) {
+        struct sched_param sp = {.sched_priority = rt_priority};
+        if (sched_setscheduler(0, SCHED_RR, &sp) == 0) {
+            sched_got = "rr";
+            sched_prio_got = rt_priority;
+        }
+    }
+    if (strcmp(sched_got, "rr") != 0 && nice_value != 0) {
+        errno = 0;
+        if (setpriority(PRIO_PROCESS, 0, nice_value) == 0)
+            sched_got = "nice";
+    }
+    errno = 0;
+    nice_got = getpriority(PRIO_PROCESS, 0);
 }
 
 static void on_signal(int sig)
@@ -340,7 +395,8 @@ static void no_sleep(avr_t *a, avr_cycle_count_t how_long)
 static void usage(void)
 {
     fprintf(stderr, "usage: stepper_sim [--steps-per-rev N] [--microsteps N] [--ratio R] "
-                    "[--direction 1|-1] [--index-width REV] [--crank-start REV] [--speed X] stepper.elf\n");
+                    "[--direction 1|-1] [--index-width REV] [--crank-start REV] [--speed X] "
+                    "[--rt-priority N] [--nice N] [--catch-up S] stepper.elf\n");
     exit(2);
 }
 
@@ -364,6 +420,12 @@ int main(int argc, char **argv)
             crank_start = atof(v), i++;
         else if (!strcmp(a, "--speed") && v)
             speed = atof(v), i++;
+        else if (!strcmp(a, "--rt-priority") && v)
+            rt_priority = atoi(v), i++;
+        else if (!strcmp(a, "--nice") && v)
+            nice_value = atoi(v), i++;
+        else if (!strcmp(a, "--catch-up") && v)
+            catch_up_s = atof(v), i++;
         else if (cw_option(a, v))
             i++;
         else if (a[0] == '-')
@@ -371,8 +433,10 @@ int main(int argc, char **argv)
         else
             elf = a;
     }
-    if (!elf || steps_per_rev <= 0 || microsteps <= 0 || ratio <= 0)
+    if (!elf || steps_per_rev <= 0 || microsteps <= 0 || ratio <= 0 || rt_priority < 0 || rt_priority > 99 ||
+        catch_up_s < 0)
         usage();
+    raise_priority(); /* before simavr starts uart_pty's thread, which inherits it */
     trace = getenv("STEPPER_SIM_TRACE") && atoi(getenv("STEPPER_SIM_TRACE"));
     usteps_per_crank_rev = (double)steps_per_rev * microsteps * ratio;
     cw_open(steps_per_rev, microsteps, ratio, direction, crank_start);
@@ -427,6 +491,7 @@ int main(int argc, char **argv)
     index_irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(BOARD_STEP_PORT_LETTER), BOARD_INDEX_BIT);
     avr_irq_register_notify(step_irq, step_cb, NULL);
     avr_irq_register_notify(dir_irq, dir_cb, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT), rx_cb, NULL);
     index_level = 1;
     update_index();
     drive_index();
@@ -462,10 +527,12 @@ int main(int argc, char **argv)
             if (ahead > 0.0005) {
                 struct timespec ts = {0, (long)(ahead * 1e9)};
                 nanosleep(&ts, NULL);
-            } else if (ahead < -0.25) {
-                /* far behind (host overloaded): give up catching up, note it. Smaller
-                 * lags are caught up so simulated time tracks wall time on average. */
+            } else if (ahead < -catch_up_s) {
+                /* far behind (starved of CPU): give up catching up, note it. AVR time then
+                 * lags wall time by it, as a clock that stopped for a while: it never runs
+                 * faster than wall time except to catch up a lag of at most catch_up_s. */
                 lag_total_s += -ahead;
+                lag_events++;
                 if (-ahead > lag_max_s)
                     lag_max_s = -ahead;
                 w0 = wall_now();
