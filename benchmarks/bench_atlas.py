@@ -91,21 +91,27 @@ def saturation(budget: float, types=None, radii=(D.DEFAULT_RADIUS, D.DEFAULT_RAD
     return rows
 
 
-def reject_speed(types, curves: int, radius: float = D.DEFAULT_RADIUS):
+def reject_speed(types, curves: int, radius: float = D.DEFAULT_RADIUS, repeat: int = 2):
     """Rows (type, curves, probes, s linear, s index, same accepted set): ``explore(type,
     max_curves=curves)`` with the linear rejection test (``index_buffer=None``, every stored curve
-    bounded per probe: the test before the index) and with the k-d tree index, one after the
-    other in one process, same seed; the accepted parameters compared array for array."""
+    bounded per probe: the test before the index) and with the k-d tree index, best of
+    ``repeat`` (at most 2: each order once) in one process, same seed; the accepted parameters
+    compared array for array."""
     rows = []
     for name in types:
         D.explore(name, max_curves=50, seed=1)  # warm-up (compiled kernels, caches)
-        t0 = time.perf_counter()
-        lin = D.explore(name, max_curves=curves, seed=0, radius=radius, index_buffer=None)
-        t1 = time.perf_counter()
-        idx = D.explore(name, max_curves=curves, seed=0, radius=radius)
-        t2 = time.perf_counter()
+        best = {None: np.inf, DI.BUFFER: np.inf}
+        for order in ((None, DI.BUFFER), (DI.BUFFER, None))[:repeat]:  # interleaved, both orders
+            for buf in order:
+                t0 = time.perf_counter()
+                got = D.explore(name, max_curves=curves, seed=0, radius=radius, index_buffer=buf)
+                best[buf] = min(best[buf], time.perf_counter() - t0)
+                if buf is None:
+                    lin = got
+                else:
+                    idx = got
         same = np.array_equal(lin.params, idx.params) and lin.probes == idx.probes
-        rows.append((Path(name).stem, idx.accepted, idx.probes, t1 - t0, t2 - t1, same))
+        rows.append((Path(name).stem, idx.accepted, idx.probes, best[None], best[DI.BUFFER], same))
     return rows
 
 
@@ -116,8 +122,8 @@ def _speed_lines(speed, curves: int) -> list[str]:
     lines = [f"Rejection test before and after, same run: `database.explore(type, max_curves={curves}, seed=0)` "
              "with the linear test (`index_buffer=None`: `database.close_pairs` of every probe against every stored "
              "curve, the test before the index) and with the k-d tree of lower bounds plus a linear buffer of the "
-             f"newest {DI.BUFFER} (`disk_index.DiskIndex`, the default), one after the other in one process after a "
-             "warm-up; the accepted parameters compared array for array.", "",
+             f"newest {DI.BUFFER} (`disk_index.DiskIndex`, the default), best of 2 in one process (each order once) "
+             "after a warm-up; the accepted parameters compared array for array.", "",
              "| type | curves | probes | linear s | index s | linear curves/s | index curves/s | index / linear "
              "| same accepted set |", "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
     for name, n, pr, tl, ti, same in speed:

@@ -5,7 +5,7 @@ designed end to end with its file's time budget) with the exact intersection che
 phases, and times each stage. Baseline in the same run: simulating the same design over the
 360 phases the build uses (``solver.simulate``), so the ratio says how much the build costs
 beyond the kinematics it starts from. Peak memory: the process's peak resident set (manifold's
-and shapely's C++ heaps included). Writes the ``## Build`` section of benchmarks/RESULTS.md.
+and shapely's C++ heaps included), and the load average at the start and end of the build. Writes the ``## Build`` section of benchmarks/RESULTS.md.
 
     python benchmarks/bench_build.py [DESIGN_OR_CHARACTER] [--check-phases N]
 """
@@ -13,6 +13,7 @@ and shapely's C++ heaps included). Writes the ``## Build`` section of benchmarks
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import sys
 import tempfile
@@ -36,10 +37,12 @@ def main() -> None:
     from mechhw.jobs.build import STEPS, build_file, grounded_to_shafts
 
     path = Path(args.design)
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         res = build_file(path, Path(tmp) / "out", check_steps=args.check_phases, progress=None)
         total = time.perf_counter() - t0
+    load1 = os.getloadavg()[0]
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux -> MiB
     asm = grounded_to_shafts(load_assembly(path)) if path.suffix == ".toml" and "actuations" not in path.read_text() \
         else res.assembly
@@ -49,7 +52,7 @@ def main() -> None:
     name = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path.name
     text = f"""{HEADING}
 
-{machine()}. `python benchmarks/bench_build.py {name} --check-phases {args.check_phases}`:
+{machine()}, load average {load0:.1f} at the start and {load1:.1f} at the end of the build. `python benchmarks/bench_build.py {name} --check-phases {args.check_phases}`:
 {res.stats['components']} components, {len(res.parts.parts)} parts on {res.layering.count} layers.
 
 | | s |

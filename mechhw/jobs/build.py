@@ -168,8 +168,11 @@ def intersections(solids: list, names: list[str], place: np.ndarray, phases: np.
     ``tol`` mm^3 at some phase (T,) rev: [(a, b, phase, volume)], the first phase of each pair.
 
     ``solids`` manifold3d Manifolds in their print frames; bounding boxes are compared first
-    (vectorized), then the candidates are intersected. ``skip_pairs`` names pairs meant to
-    touch (a pin and the cap pressed on it)."""
+    (vectorized), then the z slabs and 2-D shadows of ``fab.overlap`` (which never drop a pair
+    that shares volume), and only the pairs left are intersected. ``skip_pairs`` names pairs
+    meant to touch (a pin and the cap pressed on it)."""
+    from mechhw.fab.overlap import candidates, slabs
+
     P = len(solids)
     skip = {frozenset(p) for p in skip_pairs}
     corners = np.array([[[x, y, z] for x in (b[0], b[3]) for y in (b[1], b[4]) for z in (b[2], b[5])]
@@ -178,9 +181,14 @@ def intersections(solids: list, names: list[str], place: np.ndarray, phases: np.
     lo, hi = w.min(2), w.max(2)  # (T, P, 3)
     over = np.all((np.minimum(hi[:, :, None], hi[:, None]) - np.maximum(lo[:, :, None], lo[:, None])) > 0, -1)
     iu = np.triu(np.ones((P, P), bool), 1)
+    index = {n: k for k, n in enumerate(names)}
+    for a, b in (tuple(p) for p in skip if len(p) == 2 and p <= index.keys()):
+        iu[index[a], index[b]] = iu[index[b], index[a]] = False
+    triples = np.argwhere(over & iu[None])  # (n, 3) t, i, j in phase order
+    triples = candidates([slabs(s) for s in solids], place, triples)
     found: dict[tuple[int, int], tuple[float, float]] = {}
-    for t, i, j in zip(*np.nonzero(over & iu[None])):
-        if (i, j) in found or frozenset((names[i], names[j])) in skip:
+    for t, i, j in triples:
+        if (i, j) in found:
             continue
         a = solids[i].transform(place[t, i, :3, :])
         b = solids[j].transform(place[t, j, :3, :])

@@ -24,7 +24,7 @@ from mechhw.jobs.drive import move_profile
 from mechhw.files.device import load_device_config, options_for
 from tests.fakes.faulty_serial import FaultySerial
 from tests.fakes.load import load_factor
-from tests.fakes.stepper_fixtures import TICK, require_toolchain
+from tests.fakes.stepper_fixtures import TICK, require_toolchain, wait_cycles
 
 ROOT = Path(__file__).resolve().parents[2]
 USTEPS = 200 * 16
@@ -163,9 +163,12 @@ def test_host_silence_trips_the_firmware_watchdog():
     require_toolchain()
     with StepperDriver(config(keepalive_s=0), move_profile=move_profile) as d:
         d.enable()
-        assert d.sim.stats()["enabled"] is True
-        time.sleep(d.watchdog_ms / 1000 + 0.3 * load_factor())
-        assert d.sim.stats()["enabled"] is False
+        s0 = d.sim.stats()
+        assert s0["enabled"] is True
+        # wait in simulated time (on the harness's control channel, not the UART) for the
+        # watchdog plus 50 ms from the last byte the driver sent: a starved harness lags, exactly
+        s = wait_cycles(d.sim, s0["last_rx_cycle"] + (d.watchdog_ms + 50) * TICK // 1000)
+        assert s["enabled"] is False and s["rx_bytes"] == s0["rx_bytes"]  # tripped by silence alone
         tel = d.telemetry()
         assert "watchdog" in tel.errors
         with pytest.raises(DeviceFault, match="watchdog"):

@@ -224,8 +224,14 @@ def test_froggy_on_a_motor_sized_from_its_predicted_peak_loses_no_step(froggy):
     rows, last, _ = turn(T0, dist, rps, design, start)
     assert last["position"] == round(dist * U)
     assert all(r["slip_periods"] == 0 for r in rows) and last["first_slip_rev"] is None
-    # and MuJoCo's froggy loads the motor as mechhw predicts: the lag is asin((tau + B w) / T) / p
-    cruise = [r for r in rows if abs(r["crank_speed_rps"] - rps) < 0.05 * rps]
+    # and MuJoCo's froggy loads the motor as mechhw predicts: the lag is asin((tau + B w) / T) / p.
+    # That is the quasi-static lag: the crank rings on the motor's spring for ~0.1 s after each
+    # 25 ms ramp (speed 13 % off 40 ms in, 1 % at 0.1 s), and a telemetry sample that meets the
+    # speed test mid-ring is off by ~2 microsteps (seen on a loaded host, where samples fall
+    # elsewhere). So the cruise starts 0.1 s of steps after the first and ends as far before the last.
+    settle = round(0.1 * rps * U)
+    cruise = [r for r in rows if abs(r["crank_speed_rps"] - rps) < 0.05 * rps
+              and settle <= r["position"] <= round(dist * U) - settle]
     assert len(cruise) > 50
     crank = np.array([r["crank_rev"] for r in cruise])
     lag_us = (start + np.array([r["position"] for r in cruise]) / U - crank) * U

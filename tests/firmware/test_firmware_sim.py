@@ -71,11 +71,15 @@ def test_constant_rate_matches_command(raw, sim):
 # leave their ISR by another path and come 61 cycles earlier than the others (measured; both are
 # within the 160-tick miss bound, see the test after this one).
 WRAP_GUARD = 256
+# The overflow (low word 0) and compare-B (0x8000) interrupts wake the main loop, whose pass
+# holds interrupts off for short spans (clock reads, sg_kick): a step due within that pass can
+# come a few cycles late (seen: 7). Steps timed exactly are kept this far after both.
+MAIN_PASS = 1024
 
 
 def _clear_of_wraps(tick: int) -> bool:
     low = tick & 0xFFFF
-    return WRAP_GUARD + 64 <= low <= 0xFFFF - 64 and abs(low - 0x8000) > 64
+    return (WRAP_GUARD + MAIN_PASS <= low <= 0xFFFF - 64 and not -64 <= low - 0x8000 <= MAIN_PASS)
 
 
 def test_interval_count_add_semantics(raw, sim):
@@ -247,9 +251,14 @@ def test_emergency_stop_halts_at_once_and_disables(raw, sim):
 
 @pytest.mark.parametrize("timeout_ms", [500, 200])
 def test_watchdog_stops_the_motor_when_the_host_falls_silent(raw, sim, timeout_ms):
+    """The motor stops ``timeout_ms`` after the last byte from the host entered the UART (the
+    harness's ``last_rx_cycle``), less than three step intervals late: the firmware counts from
+    the frame's processing, after its last byte, and checks once per main-loop pass, which each
+    step wakes (measured: 1742 cycles late, or one interval more, in 12 of 12 trials)."""
+    interval = 1600  # 10 kHz
     raw.ok(P.req_set_watchdog(timeout_ms))  # the fixture's may be longer on a loaded machine
     raw.ok(P.req_enable(True))
-    raw.ok(P.req_queue_step(P.DIR_POSITIVE, 1600, 60000, 0))  # 6 s of motion at 10 kHz
+    raw.ok(P.req_queue_step(P.DIR_POSITIVE, interval, 60000, 0))  # 6 s of motion
     time.sleep(0.1)
     raw.status()  # the last frame the host sends
     silent = sim.stats()["last_rx_cycle"]  # the cycle its last byte entered the UART
@@ -259,7 +268,7 @@ def test_watchdog_stops_the_motor_when_the_host_falls_silent(raw, sim, timeout_m
     assert s["last_rx_cycle"] == silent  # the line stayed silent
     stopped_after = (s["last_step_cycle"] - silent) / TICK
     assert s["steps"] < 60000
-    assert timeout_ms / 1000 - 0.1 < stopped_after <= timeout_ms / 1000
+    assert 0 < stopped_after - timeout_ms / 1000 < 3 * interval / TICK
     assert s["enabled"] is False
     st = raw.status()
     assert st.has(P.FLAG_WATCHDOG) and not st.has(P.FLAG_ENABLED) and st.position == s["position"]
@@ -286,3 +295,30 @@ def test_reset_loses_the_session(raw, sim):
         except AssertionError:
             continue
     assert session == 0 and P.parse_identify(data).reset_cause & 0x08  # WDRF
+
+
+def test_the_harness_reports_the_scheduling_the_kernel_gave_it():
+    """Stats ``sched`` against the kernel's own view of the harness's threads (/proc): SCHED_RR
+    where the OS grants it, else the nice value, else as started; never RR when unthrottled."""
+    import os
+
+    require_toolchain()
+    policy = {os.SCHED_OTHER: "other", os.SCHED_RR: "rr"}
+
+    def kernel(pid):  # every thread's (policy, nice): uart_pty's thread must inherit it
+        tasks = sorted(os.listdir(f"/proc/{pid}/task"))
+        return {(policy.get(os.sched_getscheduler(int(t)), "?"), os.getpriority(os.PRIO_PROCESS, int(t)))
+                for t in tasks}, len(tasks)
+
+    for kw, allowed in (({}, ("rr", "nice", "normal")), ({"rt_priority": 0}, ("nice", "normal")),
+                        ({"rt_priority": 0, "nice": 0}, ("normal",)), ({"speed": 0.0}, ("nice", "normal"))):
+        with StepperSim(**kw) as s:
+            st = s.stats()
+            got, threads = kernel(s.pid)
+            assert st["sched"] in allowed and threads >= 2
+            want = {"rr": ("rr", 0), "nice": ("other", st["nice"]), "normal": ("other", os.getpriority(os.PRIO_PROCESS, 0))}
+            assert got == {want[st["sched"]]}
+            if st["sched"] == "rr":
+                assert st["sched_priority"] == s.options["rt_priority"] == 5
+            if st["sched"] == "nice":
+                assert st["nice"] == -10
