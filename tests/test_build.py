@@ -14,7 +14,8 @@ import pytest
 from mechhw.design.assembly import Fixed, Pin
 from mechhw.design.solver import simulate
 from mechhw.files.assembly import load_assembly
-from mechhw.jobs.build import find_gears, grounded_to_shafts, intersections
+from mechhw.fab.gear_plan import find_gears
+from mechhw.jobs.build import grounded_to_shafts, intersections
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "configs" / "examples"
 

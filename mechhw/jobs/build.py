@@ -23,9 +23,9 @@ import numpy as np
 from mechhw.design.assembly import Assembly, Fixed, Pin, PointOnLine
 from mechhw.design.printing import DEFAULT_PROFILE, PrintProfile
 from mechhw.errors import FabricationError, InputError, require
-from mechhw.fab.gear_plan import Gear, find_gears, groups as _groups  # noqa: F401 (find_gears, Gear: re-exported)
+from mechhw.fab.gear_plan import groups as _groups
 
-__all__ = ["BuildResult", "build_file", "grounded_to_shafts", "find_gears", "intersections", "STEPS", "MOTION_STEPS"]
+__all__ = ["BuildResult", "build_file", "grounded_to_shafts", "intersections", "STEPS", "MOTION_STEPS"]
 
 STEPS = 360  # simulated phases (the collision sets and the 3-D check)
 MOTION_STEPS = 72  # phases of motion.csv and of the exact check

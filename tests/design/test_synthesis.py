@@ -9,7 +9,6 @@ simulated by the solver.
 import numpy as np
 import pytest
 
-from mechhw.design import database as D
 from mechhw.files import database as FD
 from mechhw.design import mechanisms as M
 from mechhw.design import fit as F
