@@ -39,13 +39,17 @@ def _stepper(path: Path, pull_out: float, max_rpm: float, max_accel: float) -> P
     return path
 
 
-def test_sim_stepper_serves_on_a_pty_and_tcp():
+def _serve_and_turn(*args: str):
+    """Start `mechhw sim stepper ARGS --tcp 0`, check it prints its pty and then its TCP URL, and
+    turn one revolution through the TCP port; returns the driver's telemetry phase at the end
+    and whether it ends on the index."""
     from mechhw.calib.stepper import _at_index
     from mechhw.files.device import config_from_dict
     from mechhw.jobs.drive import open_device
 
     p = subprocess.Popen([sys.executable, "-c", "import sys; from mechhw.cli import main; sys.exit(main())",
-                          "sim", "stepper", "--tcp", "0"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                          "sim", "stepper", *args, "--tcp", "0"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                         text=True)
     try:
         first, second = p.stdout.readline(), p.stdout.readline()
         assert first.startswith("port: /dev/pts/") and second.startswith("tcp: socket://127.0.0.1:")
@@ -56,40 +60,26 @@ def test_sim_stepper_serves_on_a_pty_and_tcp():
             d.enable()
             d.home()
             d.move_to(1.0, 0.5)
-            assert _at_index(d) and abs(d.telemetry().phase - 1.0) < 1e-9
+            return d.telemetry().phase, _at_index(d)
     finally:
         p.terminate()
         p.wait(10)
+
+
+def test_sim_stepper_serves_on_a_pty_and_tcp():
+    phase, at_index = _serve_and_turn()
+    assert at_index and abs(phase - 1.0) < 1e-9
 
 
 def test_sim_stepper_turns_the_mujoco_model_of_its_load(tmp_path):
     """`mechhw sim stepper --load DESIGN --pull-out T`: the port line first, then a crank that
     follows (index after a whole turn) when T holds the load; without T the command refuses."""
-    from mechhw.calib.stepper import _at_index
-    from mechhw.files.device import config_from_dict
-    from mechhw.jobs.drive import open_device
-
     design = _short_crank(tmp_path / "short_crank.toml")
     r = subprocess.run([sys.executable, "-m", "mechhw.cli", "sim", "stepper", "--load", str(design)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--pull-out" in r.stderr and not r.stdout
-    p = subprocess.Popen([sys.executable, "-c", "import sys; from mechhw.cli import main; sys.exit(main())",
-                          "sim", "stepper", "--load", str(design), "--pull-out", "0.8", "--tcp", "0"],
-                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    try:
-        first, second = p.stdout.readline(), p.stdout.readline()
-        assert first.startswith("port: /dev/pts/") and second.startswith("tcp: socket://127.0.0.1:")
-        cfg = config_from_dict({"format": 1, "name": "tcp-stepper", "kind": "stepper", "baud": 250000,
-                                "port": second.split(":", 1)[1].strip(), "max_rpm": 60.0, "max_accel": 4.0,
-                                "telemetry_hz": 50.0, "options": {"index": True, "watchdog_ms": 1500}})
-        with open_device(cfg) as d:
-            d.enable()
-            d.home()
-            d.move_to(1.0, 0.5)
-            assert _at_index(d)
-    finally:
-        p.terminate()
-        p.wait(10)
+    _, at_index = _serve_and_turn("--load", str(design), "--pull-out", "0.8")
+    assert at_index
 
 
 def test_stepper_calibration_homes_on_the_index(tmp_path):
