@@ -193,6 +193,14 @@ def plan(grid: Grid, shafts: list[Shaft], walls: list[int] | None = None) -> Sup
         for k in walls:
             if not 0 <= k < nz:
                 raise ValueError(f"wall slice {k} outside the grid (0..{nz - 1})")
+    supported, unsupported = _held(shafts, walls, R)
+    return SupportPlan(walls, [grid.slice_z(k) for k in walls], supported, unsupported,
+                       {k: v.tolist() for k, v in reach.items()})
+
+
+def _held(shafts: list[Shaft], walls: list[int], R: np.ndarray) -> tuple[dict, list[str]]:
+    """Shaft name -> the walls of ``walls`` it reaches (``R`` (shafts, slots) bool), and the
+    names of the shafts that reach none."""
     supported, unsupported = {}, []
     for i, s in enumerate(shafts):
         on = [k for k in walls if R[i, k]]
@@ -200,8 +208,7 @@ def plan(grid: Grid, shafts: list[Shaft], walls: list[int] | None = None) -> Sup
             supported[s.name] = on
         else:
             unsupported.append(s.name)
-    return SupportPlan(walls, [grid.slice_z(k) for k in walls], supported, unsupported,
-                       {k: v.tolist() for k, v in reach.items()})
+    return supported, unsupported
 
 
 def swept_areas(col, traj, outlines: list[np.ndarray]):
@@ -361,14 +368,8 @@ def plan_slots(grid: Grid, shafts: list[Shaft], walls: list[int] | None = None, 
         for k in walls:
             if not 0 <= k < m1:
                 raise ValueError(f"wall slot {k} outside the stack (0..{m1 - 1})")
-    supported, unsupported, why = {}, [], {}
-    for i, s in enumerate(shafts):
-        on = [k for k in walls if R[i, k]]
-        if on:
-            supported[s.name] = on
-        else:
-            unsupported.append(s.name)
-            why[s.name] = _why(grid, s, reach[s.name], walls, rim, names)
+    supported, unsupported = _held(shafts, walls, R)
+    why = {s.name: _why(grid, s, reach[s.name], walls, rim, names) for s in shafts if s.name in unsupported}
     return SupportPlan(walls, [], supported, unsupported, {k: v.tolist() for k, v in reach.items()}, why, exact)
 
 
