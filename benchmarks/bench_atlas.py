@@ -57,18 +57,6 @@ SAT_HEADING = "## Motion atlas: exploration to saturation"
 PNG = ROOT.parent / "docs" / "img" / "atlas-scaling.png"
 
 
-class Deadline:
-    """cancel() for ``explore``: True once ``seconds`` have passed since its first call (picklable)."""
-
-    def __init__(self, seconds: float):
-        self.seconds, self.t0 = seconds, None
-
-    def __call__(self) -> bool:
-        if self.t0 is None:
-            self.t0 = time.perf_counter()
-        return time.perf_counter() - self.t0 > self.seconds
-
-
 def saturation(budget: float, types=None, radii=(D.DEFAULT_RADIUS, D.DEFAULT_RADIUS / 2)):
     from mechhw.jobs import atlas
     from mechhw.jobs.db import parse_types
@@ -78,17 +66,50 @@ def saturation(budget: float, types=None, radii=(D.DEFAULT_RADIUS, D.DEFAULT_RAD
     with atlas.cluster_client(workers=2) as client:
         for radius in radii:
             t0 = time.perf_counter()
-            db = atlas.build_atlas(types, max_per_type=None, radius=radius, client=client, cancel=Deadline(budget))
+            db = atlas.build_atlas(types, max_per_type=None, radius=radius, client=client, time_limit=budget)
             wall = time.perf_counter() - t0
             for t, s in db.stats.items():
                 sel = db.select([t])
                 nbytes = sum(a[sel].nbytes for a in (db.params, db.curves)) + 2 * sum(
                     getattr(db.descriptors, k)[sel].nbytes for k in ("features", "points", "kappa", "l_max", "rotation"))
                 rows.append((radius, t, s["accepted"], s["probes"], s["infeasible"], s["rejected"], s["seconds"],
-                             s["saturated"], nbytes, s["batches"], s["peak_bytes"]))
+                             s["saturated"], nbytes, s["batches"], s["peak_bytes"],
+                             (s["recent_added"], s["recent_probes"]), db.history[t]))
             rows.append((radius, "all (2 workers, wall)", len(db), sum(s["probes"] for s in db.stats.values()),
-                         None, None, wall, all(s["saturated"] for s in db.stats.values()), None, None, None))
+                         None, None, wall, all(s["saturated"] for s in db.stats.values()), None, None, None, None, None))
     return rows
+
+
+SAT_PNG = ROOT.parent / "docs" / "img" / "atlas-saturation.png"
+
+
+def plot_saturation(rows, window: int = 8):
+    """docs/img/atlas-saturation.png: new curves per 1000 probes (over ``window`` batches)
+    against the curves stored, log-log, one panel per radius."""
+    from matplotlib.figure import Figure
+
+    radii = sorted({r[0] for r in rows}, reverse=True)
+    fig = Figure(figsize=(5.2 * len(radii), 4))
+    axs = np.atleast_1d(fig.subplots(1, len(radii)))
+    for ax, radius in zip(axs, radii):
+        for r in rows:
+            if r[0] != radius or r[-1] is None or not len(r[-1]):
+                continue
+            h = np.asarray(r[-1], float)
+            k = len(h) // window * window
+            if not k:
+                continue
+            probes, added = h[:k].reshape(-1, window, 2).sum(axis=1).T
+            n = np.cumsum(added)
+            rate = 1000 * added / probes
+            ax.loglog(n[rate > 0], rate[rate > 0], "-", lw=1, label=f"{Path(r[1]).stem}{' (saturated)' if r[7] else ''}")
+        ax.set_title(f"radius {radius:g}")
+        ax.set_xlabel("curves stored")
+        ax.set_ylabel(f"new curves per 1000 probes (windows of {window} batches)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(SAT_PNG, dpi=110)
 
 
 def reject_speed(types, curves: int, radius: float = D.DEFAULT_RADIUS, repeat: int = 2):
@@ -207,19 +228,23 @@ BASELINE_COMMIT = "d698158"  # the last database.py that explored through the cl
 SPEED_HEADING = "## Motion atlas: exploration through the general path"
 
 
-def _baseline_database():
-    """``mechhw.design.database`` as of BASELINE_COMMIT (closed-form ``trace_batch`` and
-    ``valid_batch``), as a separate module of this process."""
+def _git_module(commit: str, path: str, name: str):
+    """The module at ``path`` as of ``commit``, as a separate module of this process."""
     import importlib.util
     import subprocess
 
-    src = subprocess.run(["git", "show", f"{BASELINE_COMMIT}:mechhw/design/database.py"], cwd=ROOT.parent,
+    src = subprocess.run(["git", "show", f"{commit}:{path}"], cwd=ROOT.parent,
                          check=True, capture_output=True, text=True).stdout
-    spec = importlib.util.spec_from_loader("baseline_database", loader=None)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["baseline_database"] = mod  # dataclasses look their module up
-    exec(compile(src, f"{BASELINE_COMMIT}:mechhw/design/database.py", "exec"), mod.__dict__)
+    mod = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader=None))
+    sys.modules[name] = mod
+    exec(compile(src, f"{commit}:{path}", "exec"), mod.__dict__)
     return mod
+
+
+def _baseline_database():
+    """``mechhw.design.database`` as of BASELINE_COMMIT (closed-form ``trace_batch`` and
+    ``valid_batch``), as a separate module of this process (dataclasses look their module up)."""
+    return _git_module(BASELINE_COMMIT, "mechhw/design/database.py", "baseline_database")
 
 
 def explore_speed(curves: int, types, repeat: int = 2):
@@ -238,6 +263,35 @@ def explore_speed(curves: int, types, repeat: int = 2):
                     best[key] = (dt, s)
         (tn, sn), (to, so) = best["new"], best["old"]
         rows.append((name, sn.accepted, sn.probes, so.accepted, so.probes, tn, to))
+    return rows
+
+
+INDEX_BASELINE = "be59f89"  # disk_index.py before the any-close early exit
+EXIT_HEADING = "## Motion atlas: the rejection test, every candidate against early exit"
+
+
+def exit_speed(types, curves: int, radius: float = D.DEFAULT_RADIUS):
+    """Rows (type, curves, probes, s before, s after, same accepted set): ``explore(type,
+    max_curves=curves)`` with ``disk_index`` of INDEX_BASELINE (every candidate pair of a probe
+    evaluated exactly) and with this tree's (candidates in order of their bound, a probe dropped
+    once one is close), one run each, interleaved, same seed; accepted parameters compared."""
+    old = _git_module(INDEX_BASELINE, "mechhw/design/disk_index.py", "baseline_disk_index")
+    new = D.disk_index
+    rows = []
+    for name in types:
+        D.explore(name, max_curves=50, seed=1)  # warm-up
+        t = {}
+        for key, mod in (("old", old), ("new", new)):
+            D.disk_index = mod
+            try:
+                t0 = time.perf_counter()
+                got = D.explore(name, max_curves=curves, seed=0, radius=radius)
+                t[key] = (time.perf_counter() - t0, got)
+            finally:
+                D.disk_index = new
+        (to, so), (tn, sn) = t["old"], t["new"]
+        same = np.array_equal(so.params, sn.params) and so.probes == sn.probes
+        rows.append((Path(name).stem, sn.accepted, sn.probes, to, tn, same))
     return rows
 
 
@@ -263,6 +317,8 @@ def main():
     ap.add_argument("--compare-only", action="store_true",
                     help="only that comparison, in its own section")
     ap.add_argument("--compare-types", nargs="+", help="saturation: types of that comparison (default fourbar geared_fivebar_r-1)")
+    ap.add_argument("--early-exit", type=int, metavar="N",
+                    help="only the early-exit comparison: explore --compare-types to N curves, index before and after")
     ap.add_argument("--types", nargs="+", help="saturation: these types only (default the 8 database types)")
     ap.add_argument("--radii", default=f"{D.DEFAULT_RADIUS:g},{D.DEFAULT_RADIUS / 2:g}", help="saturation radii")
     args = ap.parse_args()
@@ -292,6 +348,24 @@ def main():
         print(text)
         return
     cmp_types = args.compare_types or ["fourbar", "geared_fivebar_r-1"]
+    if args.early_exit:
+        rows = exit_speed(cmp_types, args.early_exit)
+        lines = [EXIT_HEADING, "", f"`python benchmarks/bench_atlas.py {' '.join(sys.argv[1:])}` on {machine()}; "
+                 f"total {time.perf_counter() - t_start:.0f} s.", "",
+                 f"`database.explore(type, max_curves={args.early_exit}, seed=0)` with the rejection index of commit "
+                 f"{INDEX_BASELINE} (every candidate pair the k-d tree and the buffer give a probe is evaluated "
+                 "exactly; baseline) and with this tree's (a probe's candidates in order of their lower bound, in "
+                 "rounds of ranks 1, 1, 2, 4, ...; a probe found close drops out), one run each in one process "
+                 "after a warm-up, same seed; the accepted parameters compared array for array.", "",
+                 "| type | curves | probes | before s | after s | before curves/s | after curves/s | after / before "
+                 "| same accepted set |", "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+        for name, n, pr, to, tn, same in rows:
+            lines.append(f"| {name} | {n} | {pr} | {to:.1f} | {tn:.1f} | {n / to:.0f} | {n / tn:.0f} | "
+                         f"{to / tn:.2f} | {'yes' if same else 'NO'} |")
+        text = "\n".join(lines) + "\n"
+        write_section(EXIT_HEADING, text)
+        print(text)
+        return
     if args.compare_only:
         speed = reject_speed(cmp_types, args.compare_curves)
         lines = [REJECT_HEADING, "", f"`python benchmarks/bench_atlas.py {' '.join(sys.argv[1:])}` on {machine()}; "
@@ -321,15 +395,18 @@ def main():
                   "spectra, 19 coordinates; up to twice that while the arrays grow by doubling); largest test array: "
                   "the buffer's bounds of one batch, or the tree's candidate pairs.", "",
                   "| radius | type | curves | probes | batches | infeasible | rejected | s | curves/s | saturated | "
-                  "memory | rejection index | largest test array |",
-                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"]
+                  f"new curves in the last {8 * D.BATCH} probes | memory | rejection index | largest test array |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|"]
         per = index_bytes_per_curve()
-        for r, t, n, pr, inf, rej, s, sat_, nb, nbat, peak in sat:
+        for r, t, n, pr, inf, rej, s, sat_, nb, nbat, peak, recent, _ in sat:
             lines.append(f"| {r:g} | {t} | {n} | {pr} | {'' if nbat is None else nbat} | {'' if inf is None else inf} | "
                          f"{'' if rej is None else rej} | {s:.1f} | {n / s:.0f} | {'yes' if sat_ else 'no (budget)'} | "
+                         f"{'' if recent is None else recent[0]} | "
                          f"{'' if nb is None else f'{nb / 2**20:.1f} MiB'} | "
                          f"{'' if nb is None else f'{n * per / 2**20:.1f} MiB'} | "
                          f"{'' if peak is None else f'{peak / 2**20:.1f} MiB'} |")
+        plot_saturation(sat)
+        lines += ["", f"![approach to saturation]({Path('../docs/img') / SAT_PNG.name})"]
         if speed:
             lines += [""] + _speed_lines(speed, args.compare_curves)
         text = "\n".join(lines) + "\n"

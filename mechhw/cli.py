@@ -129,6 +129,8 @@ def _add_db(sub) -> None:
                    help="no cap on the curves: each type runs until --patience probe batches in a row add none")
     b.add_argument("--patience", type=int, default=8,
                    help="probe batches (384 probes each) without a new curve that end a type (default 8)")
+    b.add_argument("--time-limit", type=float, metavar="S",
+                   help="seconds of exploring per type (per task with --shards); a type out of time stops unsaturated")
     b.add_argument("--workers", type=int, default=2,
                    help="worker processes: a dask LocalCluster (or a process pool without dask) (default 2)")
     b.add_argument("--scheduler", metavar="ADDRESS", help="run on this dask.distributed scheduler (docs/atlas.md)")
@@ -145,10 +147,13 @@ def _run_db_build(args) -> int:
 
     db, out = build_database(args.types, max_per_type=args.max_per_type, workers=args.workers, seed=args.seed,
                              radius=args.radius, out=args.out, metric_path=args.metric, scheduler=args.scheduler,
-                             shards=args.shards, saturate=args.saturate, patience=args.patience)
+                             shards=args.shards, saturate=args.saturate, patience=args.patience,
+                             time_limit=args.time_limit)
     for t, s in db.stats.items():
+        end = (" (saturated)" if s["saturated"] else f" (not saturated: {s['recent_added']} new curves in the last "
+               f"{s['recent_probes']} probes)" if args.saturate else "")
         print(f"{t}: {s['accepted']} curves from {s['probes']} probes ({s['infeasible']} infeasible, "
-              f"{s['rejected']} rejected) in {s['seconds']:.1f} s{' (saturated)' if s['saturated'] else ''}")
+              f"{s['rejected']} rejected) in {s['seconds']:.1f} s{end}")
     print(f"wrote {len(db)} curves to {out}")
     return 0
 

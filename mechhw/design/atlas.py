@@ -76,7 +76,9 @@ def merge_shards(parts: list[database.TypeSamples], weights, radius: float,
     return database.TypeSamples(parts[0].type, params, curves, sum(s.probes for s in parts),
                                 sum(s.infeasible for s in parts), sum(s.rejected for s in parts) + extra,
                                 sum(s.seconds for s in parts), all(s.saturated for s in parts),
-                                sum(s.batches for s in parts), max(s.peak_bytes for s in parts))
+                                sum(s.batches for s in parts), max(s.peak_bytes for s in parts),
+                                sum(s.recent_probes for s in parts), sum(s.recent_added for s in parts),
+                                np.concatenate([s.history for s in parts]))
 
 
 # ----- exact nearest neighbours through a k-d tree of the lower-bound coordinates --------------------

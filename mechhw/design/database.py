@@ -152,6 +152,10 @@ class TypeSamples:
     saturated: bool = False
     batches: int = 0  # probe batches run
     peak_bytes: int = 0  # largest array of one rejection test (batch x buffer, or the tree's candidate pairs)
+    recent_probes: int = 0  # probes of the last batches that hold the stopping rule's window (patience)
+    recent_added: int = 0  # curves those batches added (0 when saturated)
+    history: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    """(batches, 2) probes and curves added, batch by batch (the approach to saturation)."""
 
     @property
     def accepted(self) -> int:
@@ -182,7 +186,7 @@ def explore(type_name, max_curves: int | None = 3000, radius: float = DEFAULT_RA
             batch: int = BATCH, global_fraction: float = GLOBAL_FRACTION, max_probes: int | None = None, patience: int | None = None,
             n_trace: int = N_TRACE, progress: Callable[[int], None] | None = None,
             cancel: Callable[[], bool] | None = None, lower=None, upper=None, stream=(),
-            index_buffer: int | None = disk_index.BUFFER) -> TypeSamples:
+            index_buffer: int | None = disk_index.BUFFER, time_limit: float | None = None) -> TypeSamples:
     """Poisson-disk sampling of one type's motions in metric space (Sec. 4.1).
 
     ``type_name``: a built-in type's name, a registered file-defined type's name, or a
@@ -199,6 +203,8 @@ def explore(type_name, max_curves: int | None = 3000, radius: float = DEFAULT_RA
     ``index_buffer``: the rejection test keeps the stored curves in a k-d tree of lower bounds
     plus a linear buffer of at most this many of the newest (``disk_index.DiskIndex``); None
     tests every stored curve linearly. Either way the same probes are accepted.
+    ``time_limit``: seconds; the sampling ends after the batch in which they ran out (not
+    saturated, what was accepted is kept).
     """
     from mechhw.design import metric as metric_mod
 
@@ -215,7 +221,7 @@ def explore(type_name, max_curves: int | None = 3000, radius: float = DEFAULT_RA
     patience = int(patience or 8 * batch)
     anchor = mt.anchor
     batches = 0
-    params, curves = [], []
+    params, curves, history = [], [], []
     stored = disk_index.DiskIndex(w, radius, index_buffer)
     frontier: list[int] = []  # accepted, not yet expanded (FIFO)
     head = 0
@@ -237,7 +243,7 @@ def explore(type_name, max_curves: int | None = 3000, radius: float = DEFAULT_RA
         c, traced = _trace_curves(mt, P, n_trace)
         idx = np.flatnonzero(traced)
         infeasible += len(P) - len(idx)
-        new = 0
+        new = cut = 0
         if len(idx):
             d = cv.describe(c[traced], anchor)
             phi = stored.coords(d)  # None for the linear test
@@ -255,16 +261,23 @@ def explore(type_name, max_curves: int | None = 3000, radius: float = DEFAULT_RA
                 curves.extend(c[traced][keep])
                 stored.add(d[keep], None if phi is None else phi[keep])
                 new = len(keep)
+        history.append((len(P) - cut, new))
         since = 0 if new else since + len(P)
         if progress and new:
             progress(new)
         if since >= patience:
             saturated = True
             break
+        if time_limit is not None and time.perf_counter() - t0 >= time_limit:
+            break
     k = mt.nparams
-    peak = stored.peak_bytes
+    history = np.array(history, np.int64).reshape(-1, 2)
+    # the stopping rule's window: the last batches that hold ``patience`` probes (fewer when
+    # the frontier ran short; all of them in a shorter run)
+    window = history[len(history) - 1 - np.searchsorted(np.cumsum(history[::-1, 0]), patience):]
     return TypeSamples(mt.name, np.array(params).reshape(-1, k), np.array(curves).reshape(-1, n_trace, 2),
-                       probes, infeasible, rejected, time.perf_counter() - t0, saturated, batches, peak)
+                       probes, infeasible, rejected, time.perf_counter() - t0, saturated, batches,
+                       stored.peak_bytes, int(window[:, 0].sum()), int(window[:, 1].sum()), history)
 
 
 # ----- the database ------------------------------------------------------------------------------
@@ -278,7 +291,8 @@ class MotionDatabase:
     curves described about their own centroid (for targets without a known anchor);
     weights (8,) the metric the radius refers to; definitions: the ``types.ParamType`` of
     every type defined in a file, by name (registered on creation, so ``mechanisms.get``
-    knows them; the file stores their text, so a database is self-contained).
+    knows them; the file stores their text, so a database is self-contained); history: per
+    type the exploration's ``TypeSamples.history`` (in memory only, not written to the file).
     """
 
     types: tuple
@@ -294,6 +308,7 @@ class MotionDatabase:
     descriptors: cv.Descriptors | None = None
     shape: cv.Descriptors | None = None
     definitions: dict = dataclasses.field(default_factory=dict)
+    history: dict = dataclasses.field(default_factory=dict)  # per type: TypeSamples.history (not saved)
 
     def __post_init__(self):
         self.definitions = {name: ty.register(t) for name, t in self.definitions.items()}
@@ -348,13 +363,15 @@ class MotionDatabase:
                                                   (s.accepted, 2)) for s in samples]) if samples else np.zeros((0, 2))
         stats = {s.type: dict(probes=s.probes, infeasible=s.infeasible, rejected=s.rejected, accepted=s.accepted,
                               seconds=s.seconds, saturated=s.saturated, batches=s.batches,
-                              peak_bytes=s.peak_bytes) for s in samples}
+                              peak_bytes=s.peak_bytes, recent_probes=s.recent_probes,
+                              recent_added=s.recent_added) for s in samples}
         return MotionDatabase(tuple(s.type for s in samples),
                               np.repeat(np.arange(len(samples)), [s.accepted for s in samples]),
                               params, curves, anchors, np.asarray(metric.weights, float), float(radius),
                               int(getattr(metric, "version", 1)), seed, stats,
                               definitions={s.type: definitions[s.type] for s in samples
-                                           if definitions and s.type in definitions})
+                                           if definitions and s.type in definitions},
+                              history={s.type: s.history for s in samples})
 
 
 # ----- building (process pool over types) -----------------------------------------------------------

@@ -42,29 +42,42 @@ def close_gathered(a: cv.Descriptors, b: cv.Descriptors, i: np.ndarray, j: np.nd
     """
     w = np.asarray(getattr(weights, "weights", weights), float)
     r2 = float(radius) ** 2
+    F, lb = _pair_bounds(a, b, i, j, w)
+    out = lb < r2
+    if w[6] or w[7]:
+        s_idx = np.flatnonzero(out)
+        out[s_idx] = _exact_close(a, b, i[s_idx], j[s_idx], F[s_idx], w, r2)
+    return out
+
+
+def _pair_bounds(a: cv.Descriptors, b: cv.Descriptors, i: np.ndarray, j: np.ndarray, w: np.ndarray):
+    """(F, lb) per pair (a[i], b[j]): the weighted feature part of d^2 and ``close_pairs``'s
+    lower bound of d^2 (F plus the gaps of the signal norms)."""
     fa, fb = a.features[i], b.features[j]
     F = np.zeros(len(i))
     for m in range(6):
         if w[m]:
             F += w[m] * (fa[:, m] - fb[:, m]) ** 2
-    sa, na = a._spectra()
-    sb, nb = b._spectra()
+    na, nb = a._spectra()[1], b._spectra()[1]
     pa, ka = np.sqrt(na[0, i]), np.sqrt(na[1, i])  # database._norms of the rows
     pb, kb = np.sqrt(nb[0, j]), np.sqrt(nb[1, j])
-    lb = F + w[6] * (pa - pb) ** 2 / a.n + w[7] * (ka - kb) ** 2
-    out = lb < r2
-    if not (w[6] or w[7]):
-        return out
-    s_idx = np.flatnonzero(out)
+    return F, F + w[6] * (pa - pb) ** 2 / a.n + w[7] * (ka - kb) ** 2
+
+
+def _exact_close(a: cv.Descriptors, b: cv.Descriptors, i: np.ndarray, j: np.ndarray, F: np.ndarray,
+                 w: np.ndarray, r2: float) -> np.ndarray:
+    """(m,) bool: exact d^2 < r2 for the pairs (a[i], b[j]), F their feature part
+    (``curves.indicators`` on the gathered spectra, in chunks)."""
+    sa, na = a._spectra()
+    sb, nb = b._spectra()
     n = a.n
-    for s in range(0, len(s_idx), _PAIR_CHUNK):
-        q = s_idx[s:s + _PAIR_CHUNK]
-        iq, jq = i[q], j[q]
-        # curves.indicators on the gathered spectra
+    out = np.zeros(len(i), bool)
+    for s in range(0, len(i), _PAIR_CHUNK):
+        iq, jq = i[s:s + _PAIR_CHUNK], j[s:s + _PAIR_CHUNK]
         prod = np.conj(sa[:, iq]) * sb[:, jq]
         corr = np.fft.irfft(np.stack([prod[0] + prod[1], prod[2]]), n, axis=-1)
         d2 = np.maximum(na[:, iq] + nb[:, jq] - 2.0 * corr.max(axis=-1), 0.0)
-        out[q] = F[q] + w[6] * (d2[0] / n) + w[7] * d2[1] < r2
+        out[s:s + _PAIR_CHUNK] = F[s:s + _PAIR_CHUNK] + w[6] * (d2[0] / n) + w[7] * d2[1] < r2
     return out
 
 
@@ -138,22 +151,40 @@ class DiskIndex:
 
             self.peak_bytes = max(self.peak_bytes, 8 * len(d) * self.n)
             return close_pairs(d, stored, self.w, self.radius).any(axis=1)
+        i, j = np.zeros(0, np.intp), np.zeros(0, np.intp)
         if self.n > self.n_tree:  # the buffer: every pair bounded, as in database.close_pairs
             i, j = _bounded_pairs(d, stored, self.n_tree, self.w, self.radius)
             self.peak_bytes = max(self.peak_bytes, 8 * len(d) * (self.n - self.n_tree))
-            if len(i):
-                out[np.unique(i[close_gathered(d, stored, i, j, self.w, self.radius)])] = True
         if self.tree is not None:
             phi = self.coords(d) if phi is None else phi
-            rest = np.flatnonzero(~out)
             rb = np.sqrt(self.radius**2 * _WIDEN[0] + _WIDEN[1])
-            hits = self.tree.query_ball_point(phi[rest], rb)
+            hits = self.tree.query_ball_point(phi, rb)
             counts = np.fromiter((len(h) for h in hits), np.intp, len(hits))
             if counts.sum():
-                i = np.repeat(rest, counts)
-                j = np.concatenate([np.asarray(h, np.intp) for h in hits if len(h)])
-                self.peak_bytes = max(self.peak_bytes, 8 * len(i))
-                out[np.unique(i[close_gathered(d, stored, i, j, self.w, self.radius)])] = True
+                i = np.concatenate([i, np.repeat(np.arange(len(d)), counts)])
+                j = np.concatenate([j, np.concatenate([np.asarray(h, np.intp) for h in hits if len(h)])])
+        self.peak_bytes = max(self.peak_bytes, 8 * len(i))
+        if not len(i):
+            return out
+        r2 = self.radius**2
+        F, lb = _pair_bounds(d, stored, i, j, self.w)
+        live = np.flatnonzero(lb < r2)
+        if not (self.w[6] or self.w[7]):
+            out[i[live]] = True
+            return out
+        # a probe is close once one pair is: its candidates in order of their bound, in rounds
+        # of ranks [0, 1), [1, 2), [2, 4), ...; a probe found close drops out of later rounds
+        live = live[np.lexsort((lb[live], i[live]))]
+        first = np.flatnonzero(np.r_[True, i[live][1:] != i[live][:-1]])
+        rank = np.arange(len(live)) - np.repeat(first, np.diff(np.r_[first, len(live)]))
+        lo = 0
+        while lo <= rank.max(initial=-1):
+            hi = max(1, 2 * lo)
+            q = live[(rank >= lo) & (rank < hi)]
+            q = q[~out[i[q]]]
+            if len(q):
+                out[i[q[_exact_close(d, stored, i[q], j[q], F[q], self.w, r2)]]] = True
+            lo = hi
         return out
 
     def add(self, d: cv.Descriptors, phi: np.ndarray | None = None) -> None:

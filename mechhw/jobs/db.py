@@ -5,7 +5,8 @@
 installed, a process pool over types; with one shard per type both give the same database).
 A type is a built-in name or a mechanism-type file (``*.toml``, docs/mechanism-types.md),
 stored in the database with the file's text. ``saturate``: no cap on the curves; each type
-stops when ``patience`` probe batches in a row add no curve. See docs/atlas.md.
+stops when ``patience`` probe batches in a row add no curve (or after ``time_limit`` seconds,
+unsaturated). See docs/atlas.md.
 """
 
 from __future__ import annotations
@@ -64,20 +65,23 @@ def parse_types(types) -> list | None:
 
 def build_database(types=None, max_per_type: int | None = 3000, workers: int = 2, seed: int = 0, radius=None, out=None,
                    progress: bool = True, metric_path=None, scheduler: str | None = None, shards: int = 1,
-                   saturate: bool = False, patience: int = DEFAULT_PATIENCE):
+                   saturate: bool = False, patience: int = DEFAULT_PATIENCE, time_limit: float | None = None):
     """Build the database (``jobs.atlas.build_atlas``) with the metric of ``metric_path``
     (default: the shipped one) and write it to ``out`` (default: the user cache read by
     `mechhw synthesize`). ``types``: names and/or mechanism-type files (:func:`parse_types`).
     ``scheduler``: a dask scheduler address; ``workers``: LocalCluster size when no address
     is given; ``shards``: tasks per type (the same shards give the same database whatever
     runs them). ``saturate``: ``max_per_type`` is ignored, every type runs until
-    ``patience`` probe batches in a row add no curve. Returns (MotionDatabase, path written)."""
+    ``patience`` probe batches in a row add no curve. ``time_limit``: seconds per type (per
+    task with shards), after which it stops unsaturated. Returns (MotionDatabase, path written)."""
     if saturate:
         max_per_type = None
     if max_per_type is not None and max_per_type < 1:
         raise InputError("<command line>", "--max-per-type", "must be >= 1")
     if patience < 1:
         raise InputError("<command line>", "--patience", "must be >= 1")
+    if time_limit is not None and not time_limit > 0:
+        raise InputError("<command line>", "--time-limit", "must be > 0")
     if workers < 1:
         raise InputError("<command line>", "--workers", "must be >= 1")
     if shards < 1:
@@ -92,7 +96,7 @@ def build_database(types=None, max_per_type: int | None = 3000, workers: int = 2
 
         metric = load_metric(metric_path)
     n_types = len(types or mechanisms.DATABASE_TYPES)
-    kw = dict(patience=patience * database.BATCH)
+    kw = dict(patience=patience * database.BATCH, time_limit=time_limit)
     with contextlib.ExitStack() as stack:
         b = stack.enter_context(bar(None if max_per_type is None else max_per_type * n_types, "db build")) \
             if progress else None

@@ -212,6 +212,22 @@ def test_exploration_to_saturation_leaves_nothing_to_find():
     d_old = cv.describe(s.curves, typ.anchor)
     far = ~D.close_pairs(d_new, d_old, W, D.DEFAULT_RADIUS).any(axis=1)
     assert far.mean() < 0.01
+    # the history adds up to the totals; after the last batch that added a curve came at least
+    # the patience in probes, and the reported window (the last batches that hold it) is empty
+    assert s.history.shape == (s.batches, 2)
+    assert s.history[:, 0].sum() == s.probes and s.history[:, 1].sum() == s.accepted
+    last = np.flatnonzero(s.history[:, 1])[-1]
+    assert s.history[last + 1:, 0].sum() >= 3 * D.BATCH > s.history[last + 1:-1, 0].sum()
+    assert s.recent_added == 0 and 3 * D.BATCH <= s.recent_probes <= s.history[last + 1:, 0].sum()
+
+
+def test_exploration_stops_at_its_time_limit_unsaturated():
+    """A limit shorter than one batch: exactly one batch runs, and it is reported as not
+    saturated, with what that batch added as its recent window."""
+    typ = type_from_dict(_narrow("fourbar_narrow_limit"), "narrow.toml")
+    s = D.explore(typ, max_curves=None, seed=0, time_limit=1e-9)
+    assert s.batches == 1 and not s.saturated and s.accepted > 0
+    assert (s.recent_probes, s.recent_added) == (D.BATCH, s.accepted)
 
 
 def test_cli_saturate_has_no_cap(tmp_path):
@@ -224,3 +240,21 @@ def test_cli_saturate_has_no_cap(tmp_path):
                  "--workers", "1", "--out", str(out)]) == 0
     st = FD.load_database(out).stats["fourbar_narrow_cli"]
     assert st["saturated"] and st["accepted"] > 3  # --max-per-type is ignored
+    assert st["recent_probes"] >= 2 * D.BATCH and st["recent_added"] == 0
+
+
+def test_cli_time_limit(tmp_path, capsys):
+    import tomli_w
+
+    f = tmp_path / "narrow.toml"
+    f.write_text(tomli_w.dumps(_narrow("fourbar_narrow_time")))
+    out = tmp_path / "db.npz"
+    assert main(["db", "build", "--types", str(f), "--saturate", "--time-limit", "1e-9", "--workers", "1",
+                 "--out", str(out)]) == 0
+    st = FD.load_database(out).stats["fourbar_narrow_time"]
+    assert not st["saturated"] and st["batches"] == 1
+    assert (f"(not saturated: {st['accepted']} new curves in the last {D.BATCH} probes)"
+            in capsys.readouterr().out)
+    out2 = tmp_path / "none.npz"
+    assert main(["db", "build", "--types", str(f), "--time-limit", "0", "--out", str(out2)]) == 2
+    assert "--time-limit: must be > 0" in capsys.readouterr().err and not out2.exists()
