@@ -295,6 +295,26 @@ def exit_speed(types, curves: int, radius: float = D.DEFAULT_RADIUS):
     return rows
 
 
+MERGE_HEADING = "## Motion atlas: merging shards, linear and indexed"
+
+
+def merge_speed(name: str, shards: int, per_shard: int):
+    """(curves in, kept, s linear, s index, same): ``atlas.merge_shards`` of INDEX_BASELINE
+    (every curve of a shard bounded against every kept curve, ``database.close_pairs``) and of
+    this tree (the kept curves in a ``disk_index.DiskIndex``), same parts, one run each."""
+    old = _git_module(INDEX_BASELINE, "mechhw/design/atlas.py", "baseline_atlas")
+    parts = [A.explore_shard(name, j, shards, default_metric().weights, max_curves=per_shard, seed=0)
+             for j in range(shards)]
+    w = default_metric().weights
+    t0 = time.perf_counter()
+    a = old.merge_shards(parts, w, D.DEFAULT_RADIUS)
+    t_old = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    b = A.merge_shards(parts, w, D.DEFAULT_RADIUS)
+    t_new = time.perf_counter() - t0
+    return sum(p.accepted for p in parts), b.accepted, t_old, t_new, np.array_equal(a.params, b.params)
+
+
 def _best(fn, repeat=3):
     fn()
     best = np.inf
@@ -319,6 +339,7 @@ def main():
     ap.add_argument("--compare-types", nargs="+", help="saturation: types of that comparison (default fourbar geared_fivebar_r-1)")
     ap.add_argument("--early-exit", type=int, metavar="N",
                     help="only the early-exit comparison: explore --compare-types to N curves, index before and after")
+    ap.add_argument("--merge", type=int, metavar="N", help="only the merge comparison: 4 shards of N curves each")
     ap.add_argument("--types", nargs="+", help="saturation: these types only (default the 8 database types)")
     ap.add_argument("--radii", default=f"{D.DEFAULT_RADIUS:g},{D.DEFAULT_RADIUS / 2:g}", help="saturation radii")
     args = ap.parse_args()
@@ -348,6 +369,20 @@ def main():
         print(text)
         return
     cmp_types = args.compare_types or ["fourbar", "geared_fivebar_r-1"]
+    if args.merge:
+        lines = [MERGE_HEADING, "", f"`python benchmarks/bench_atlas.py {' '.join(sys.argv[1:])}` on {machine()}.", "",
+                 f"`atlas.merge_shards` of 4 shards of {args.merge} curves each (`explore_shard`, seed 0), merged in "
+                 f"shard order; baseline: the merge of commit {INDEX_BASELINE} (each shard's curves against every kept "
+                 "curve by `database.close_pairs`, one bound matrix), same parts, one run each.", "",
+                 "| type | curves in | kept | linear s | index s | linear / index | same kept set |",
+                 "|---|---:|---:|---:|---:|---:|---|"]
+        for name in cmp_types:
+            n_in, kept, to, tn, same = merge_speed(name, 4, args.merge)
+            lines.append(f"| {name} | {n_in} | {kept} | {to:.2f} | {tn:.2f} | {to / tn:.1f} | {'yes' if same else 'NO'} |")
+        text = "\n".join(lines) + "\n"
+        write_section(MERGE_HEADING, text)
+        print(text)
+        return
     if args.early_exit:
         rows = exit_speed(cmp_types, args.early_exit)
         lines = [EXIT_HEADING, "", f"`python benchmarks/bench_atlas.py {' '.join(sys.argv[1:])}` on {machine()}; "

@@ -18,9 +18,13 @@ import numpy as np
 
 from mechhw.design import curves as cv
 from mechhw.design import database
+from mechhw.design import disk_index
 from mechhw.design import types as ty
 
 __all__ = ["HARMONICS", "INDEX_MIN", "bound_coords", "cached_index", "explore_shard", "merge_shards", "nearest", "shard_box"]
+
+
+MERGE_CHUNK = 2048  # curves of a shard tested at once against the earlier shards' (memory bound)
 
 
 # ----- shards -----------------------------------------------------------------------------------------
@@ -49,25 +53,33 @@ def explore_shard(type_name, shard: int, shards: int, weights, **kwargs) -> data
 
 
 def merge_shards(parts: list[database.TypeSamples], weights, radius: float,
-                 max_curves: int | None = None) -> database.TypeSamples:
+                 max_curves: int | None = None, chunk: int = MERGE_CHUNK) -> database.TypeSamples:
     """One type's shards merged in the given (task) order: a curve closer than ``radius`` to a
     curve of an earlier shard is dropped (counted as rejected), so the result is a Poisson-disk
-    set again and depends only on the parts and their order, never on which finished first."""
+    set again and depends only on the parts and their order, never on which finished first.
+
+    The kept curves go into a ``disk_index.DiskIndex`` (the exploration's rejection test, which
+    decides exactly as ``database.close_pairs``), a shard's curves tested ``chunk`` at a time:
+    a shard's own curves are already a radius apart, so only earlier shards are asked.
+    """
     if len(parts) == 1:
         return parts[0]
     anchor = ty.get(parts[0].type).anchor
-    kept_p, kept_c, stored = [], [], None
+    kept_p, kept_c = [], []
+    stored = disk_index.DiskIndex(weights, radius)
     extra = 0
     for s in parts:
         if not s.accepted:
             continue
         d = cv.describe(s.curves, anchor)
-        keep = (np.ones(s.accepted, bool) if stored is None
-                else ~database.close_pairs(d, stored, weights, radius).any(axis=1))
+        keep = np.ones(s.accepted, bool)
+        if len(stored):
+            for a in range(0, s.accepted, chunk):
+                keep[a:a + chunk] = ~stored.close_any(d[a:a + chunk])
         extra += int((~keep).sum())
         kept_p.append(s.params[keep])
         kept_c.append(s.curves[keep])
-        stored = d[keep] if stored is None else cv.Descriptors.concat([stored, d[keep]])
+        stored.add(d[keep])
     k, n = parts[0].params.shape[1], parts[0].curves.shape[1]
     params = np.concatenate(kept_p) if kept_p else np.zeros((0, k))
     curves = np.concatenate(kept_c) if kept_c else np.zeros((0, n, 2))

@@ -59,6 +59,29 @@ def test_shards_merge_the_same_on_a_cluster_and_here(client):
         assert dist.min() >= here.radius
 
 
+def test_merge_keeps_exactly_the_curves_no_earlier_shard_covers():
+    """Brute force: a shard's curve is kept iff its exact distance to every curve kept from the
+    earlier shards is at least the radius (small chunks, so several index tests per shard)."""
+    parts = [A.explore_shard("geared_slider_r-1", j, 3, W, max_curves=150, seed=4) for j in range(3)]
+    merged = A.merge_shards(parts, W, D.DEFAULT_RADIUS, chunk=40)
+    anchor = D.ty.get("geared_slider_r-1").anchor
+    kept, masks = [], []
+    for s in parts:
+        d = cv.describe(s.curves, anchor)
+        ok = np.ones(s.accepted, bool)
+        if kept:
+            k = cv.Descriptors.concat(kept)
+            ia, ib = np.meshgrid(np.arange(len(d)), np.arange(len(k)), indexing="ij")
+            dist = np.sqrt(cv.squared_differences(d[ia.ravel()], k[ib.ravel()]) @ W).reshape(len(d), len(k))
+            ok = dist.min(axis=1) >= D.DEFAULT_RADIUS
+            assert 0 < ok.sum() < s.accepted  # the shards meet: some curves go, some stay
+        kept.append(d[ok])
+        masks.append(ok)
+    truth = np.concatenate([s.params[ok] for s, ok in zip(parts, masks)])
+    np.testing.assert_array_equal(merged.params, truth)
+    assert merged.rejected == sum(s.rejected for s in parts) + sum(s.accepted for s in parts) - len(truth)
+
+
 def test_shards_partition_the_box_and_have_their_own_streams():
     from mechhw.design import mechanisms as M
 
