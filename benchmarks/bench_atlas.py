@@ -74,7 +74,7 @@ def saturation(budget: float, types=None, radii=(D.DEFAULT_RADIUS, D.DEFAULT_RAD
                     getattr(db.descriptors, k)[sel].nbytes for k in ("features", "points", "kappa", "l_max", "rotation"))
                 rows.append((radius, t, s["accepted"], s["probes"], s["infeasible"], s["rejected"], s["seconds"],
                              s["saturated"], nbytes, s["batches"], s["peak_bytes"],
-                             (s["recent_added"], s["recent_probes"]), db.history[t]))
+                             (s["recent_added"], s["frontier"]), db.history[t]))
             rows.append((radius, "all (2 workers, wall)", len(db), sum(s["probes"] for s in db.stats.values()),
                          None, None, wall, all(s["saturated"] for s in db.stats.values()), None, None, None, None, None))
     return rows
@@ -339,6 +339,7 @@ def main():
     ap.add_argument("--compare-types", nargs="+", help="saturation: types of that comparison (default fourbar geared_fivebar_r-1)")
     ap.add_argument("--early-exit", type=int, metavar="N",
                     help="only the early-exit comparison: explore --compare-types to N curves, index before and after")
+    ap.add_argument("--history", metavar="NPZ", help="saturation: also write every type's batch history here")
     ap.add_argument("--merge", type=int, metavar="N", help="only the merge comparison: 4 shards of N curves each")
     ap.add_argument("--types", nargs="+", help="saturation: these types only (default the 8 database types)")
     ap.add_argument("--radii", default=f"{D.DEFAULT_RADIUS:g},{D.DEFAULT_RADIUS / 2:g}", help="saturation radii")
@@ -430,17 +431,23 @@ def main():
                   "spectra, 19 coordinates; up to twice that while the arrays grow by doubling); largest test array: "
                   "the buffer's bounds of one batch, or the tree's candidate pairs.", "",
                   "| radius | type | curves | probes | batches | infeasible | rejected | s | curves/s | saturated | "
-                  f"new curves in the last {8 * D.BATCH} probes | memory | rejection index | largest test array |",
-                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|"]
+                  f"new curves in the last {8 * D.BATCH} probes | frontier left | memory | rejection index | "
+                  "largest test array |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
         per = index_bytes_per_curve()
         for r, t, n, pr, inf, rej, s, sat_, nb, nbat, peak, recent, _ in sat:
             lines.append(f"| {r:g} | {t} | {n} | {pr} | {'' if nbat is None else nbat} | {'' if inf is None else inf} | "
                          f"{'' if rej is None else rej} | {s:.1f} | {n / s:.0f} | {'yes' if sat_ else 'no (budget)'} | "
-                         f"{'' if recent is None else recent[0]} | "
+                         f"{'' if recent is None else recent[0]} | {'' if recent is None else recent[1]} | "
                          f"{'' if nb is None else f'{nb / 2**20:.1f} MiB'} | "
                          f"{'' if nb is None else f'{n * per / 2**20:.1f} MiB'} | "
                          f"{'' if peak is None else f'{peak / 2**20:.1f} MiB'} |")
         plot_saturation(sat)
+        if args.history:  # every type's batch history, for a later look at the approach to saturation
+            keep = [r for r in sat if r[-1] is not None]
+            np.savez(args.history, **{f"r{r[0]:g}_{Path(r[1]).stem}": r[-1] for r in keep},
+                     **{f"r{r[0]:g}_{Path(r[1]).stem}_seconds": np.array(r[6]) for r in keep},
+                     **{f"r{r[0]:g}_{Path(r[1]).stem}_saturated": np.array(r[7]) for r in keep})
         lines += ["", f"![approach to saturation]({Path('../docs/img') / SAT_PNG.name})"]
         if speed:
             lines += [""] + _speed_lines(speed, args.compare_curves)

@@ -90,7 +90,7 @@ def merge_shards(parts: list[database.TypeSamples], weights, radius: float,
                                 sum(s.seconds for s in parts), all(s.saturated for s in parts),
                                 sum(s.batches for s in parts), max(s.peak_bytes for s in parts),
                                 sum(s.recent_probes for s in parts), sum(s.recent_added for s in parts),
-                                np.concatenate([s.history for s in parts]))
+                                sum(s.frontier for s in parts), np.concatenate([s.history for s in parts]))
 
 
 # ----- exact nearest neighbours through a k-d tree of the lower-bound coordinates --------------------

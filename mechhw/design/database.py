@@ -154,6 +154,7 @@ class TypeSamples:
     peak_bytes: int = 0  # largest array of one rejection test (batch x buffer, or the tree's candidate pairs)
     recent_probes: int = 0  # probes of the last batches that hold the stopping rule's window (patience)
     recent_added: int = 0  # curves those batches added (0 when saturated)
+    frontier: int = 0  # accepted samples the recursion has not yet probed around
     history: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2), np.int64))
     """(batches, 2) probes and curves added, batch by batch (the approach to saturation)."""
 
@@ -277,7 +278,8 @@ def explore(type_name, max_curves: int | None = 3000, radius: float = DEFAULT_RA
     window = history[len(history) - 1 - np.searchsorted(np.cumsum(history[::-1, 0]), patience):]
     return TypeSamples(mt.name, np.array(params).reshape(-1, k), np.array(curves).reshape(-1, n_trace, 2),
                        probes, infeasible, rejected, time.perf_counter() - t0, saturated, batches,
-                       stored.peak_bytes, int(window[:, 0].sum()), int(window[:, 1].sum()), history)
+                       stored.peak_bytes, int(window[:, 0].sum()), int(window[:, 1].sum()), len(frontier) - head,
+                       history)
 
 
 # ----- the database ------------------------------------------------------------------------------
@@ -364,7 +366,7 @@ class MotionDatabase:
         stats = {s.type: dict(probes=s.probes, infeasible=s.infeasible, rejected=s.rejected, accepted=s.accepted,
                               seconds=s.seconds, saturated=s.saturated, batches=s.batches,
                               peak_bytes=s.peak_bytes, recent_probes=s.recent_probes,
-                              recent_added=s.recent_added) for s in samples}
+                              recent_added=s.recent_added, frontier=s.frontier) for s in samples}
         return MotionDatabase(tuple(s.type for s in samples),
                               np.repeat(np.arange(len(samples)), [s.accepted for s in samples]),
                               params, curves, anchors, np.asarray(metric.weights, float), float(radius),

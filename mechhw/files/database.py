@@ -27,7 +27,7 @@ from mechhw.files.atomic import write_bytes
 __all__ = ["cache_path", "default_database", "load_database", "save_database", "shipped_path", "to_bytes"]
 
 _STAT_KEYS = ("probes", "infeasible", "rejected", "accepted", "seconds", "saturated", "batches", "peak_bytes",
-              "recent_probes", "recent_added")
+              "recent_probes", "recent_added", "frontier")
 _NEED = ("format", "types", "type_index", "params", "curves", "anchors", "weights", "radius")
 
 

@@ -228,6 +228,7 @@ def test_exploration_stops_at_its_time_limit_unsaturated():
     s = D.explore(typ, max_curves=None, seed=0, time_limit=1e-9)
     assert s.batches == 1 and not s.saturated and s.accepted > 0
     assert (s.recent_probes, s.recent_added) == (D.BATCH, s.accepted)
+    assert s.frontier == s.accepted  # the first batch is uniform: no accepted sample probed around yet
 
 
 def test_cli_saturate_has_no_cap(tmp_path):
