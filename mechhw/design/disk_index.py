@@ -158,7 +158,7 @@ class DiskIndex:
         if self.tree is not None:
             phi = self.coords(d) if phi is None else phi
             rb = np.sqrt(self.radius**2 * _WIDEN[0] + _WIDEN[1])
-            hits = self.tree.query_ball_point(phi, rb)
+            hits = self.tree.query_ball_point(phi, rb, return_sorted=False)
             counts = np.fromiter((len(h) for h in hits), np.intp, len(hits))
             if counts.sum():
                 i = np.concatenate([i, np.repeat(np.arange(len(d)), counts)])

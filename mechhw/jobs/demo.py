@@ -31,6 +31,8 @@ def example(name: str) -> Path:
 
 def run(out, clock=time.perf_counter) -> int:
     """Run every stage into ``out``; prints one summary line per stage. Returns 0."""
+    from mechhw.drivers.base import VirtualClock
+
     out = Path(out)
     t0 = clock()
     with stage("simulate the bundled four-bar leg"):
@@ -51,7 +53,8 @@ def run(out, clock=time.perf_counter) -> int:
 
         servo = config_from_dict(_SERVO, "<demo>")
         d = out / "drive"
-        cal = calibrate(servo, design=example("weighted_crank.toml"), out=d / "cal.toml")
+        # the simulated servo runs in simulated time: waits cost no real time (drivers.base.VirtualClock)
+        cal = calibrate(servo, design=example("weighted_crank.toml"), out=d / "cal.toml", clock=VirtualClock())
         print(f"  Kt {cal.torque_constant_Nm_per_A:.3f} N m/A, coulomb {cal.coulomb_friction_Nm:.4f} N m, "
               f"viscous {cal.viscous_friction_Nm_s:.4f} N m s, zero {cal.zero_offset_deg:.2f} deg; wrote {d / 'cal.toml'}")
     with stage("drive the four-bar's crank on the calibrated simulated servo (3 cycles at 30 rpm)"):
@@ -60,7 +63,8 @@ def run(out, clock=time.perf_counter) -> int:
         from mechhw.files.atomic import write_bytes
 
         # the prediction now includes the calibrated motor friction: both sides at the motor shaft
-        res = drive(example("fourbar.toml"), servo, rpm=30.0, cycles=3, log=d / "run.csv", cal=d / "cal.toml")
+        res = drive(example("fourbar.toml"), servo, rpm=30.0, cycles=3, log=d / "run.csv", cal=d / "cal.toml",
+                    clock=VirtualClock())
         write_bytes(d / "run.png", run_plot(res))
         print("  " + res.summary() + f", plot {d / 'run.png'}")
     with stage(f"design and build the character {BUILD.stem} into printable parts, then drive it on the "
@@ -75,7 +79,7 @@ def run(out, clock=time.perf_counter) -> int:
         # as for the four-bar, the servo simulator turns the built design's MuJoCo model
         # (export.world_for_design: its gear train as joint couplings, its loops closed by connect)
         run = drive(b / "design.toml", servo, rpm=BUILD_RPM, cycles=1, log=b / "drive" / "run.csv",
-                    cal=d / "cal.toml")
+                    cal=d / "cal.toml", clock=VirtualClock())
         write_bytes(b / "drive" / "run.png", run_plot(run))
         print("  " + run.summary() + f", plot {b / 'drive' / 'run.png'}")
     print(f"demo done in {clock() - t0:.1f} s: outputs in {out}/")
