@@ -155,8 +155,8 @@ class TypeSamples:
     recent_probes: int = 0  # probes of the last batches that hold the stopping rule's window (patience)
     recent_added: int = 0  # curves those batches added (0 when saturated)
     frontier: int = 0  # accepted samples the recursion has not yet probed around
-    history: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2), np.int64))
-    """(batches, 2) probes and curves added, batch by batch (the approach to saturation)."""
+    history: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2), np.int64))  # per batch:
+    # probes and curves added, (batches, 2): the approach to saturation
 
     @property
     def accepted(self) -> int:
@@ -273,8 +273,7 @@ def explore(type_name, max_curves: int | None = 3000, radius: float = DEFAULT_RA
             break
     k = mt.nparams
     history = np.array(history, np.int64).reshape(-1, 2)
-    # the stopping rule's window: the last batches that hold ``patience`` probes (fewer when
-    # the frontier ran short; all of them in a shorter run)
+    # the stopping rule's window: the last batches that hold ``patience`` probes (all, if fewer)
     window = history[len(history) - 1 - np.searchsorted(np.cumsum(history[::-1, 0]), patience):]
     return TypeSamples(mt.name, np.array(params).reshape(-1, k), np.array(curves).reshape(-1, n_trace, 2),
                        probes, infeasible, rejected, time.perf_counter() - t0, saturated, batches,

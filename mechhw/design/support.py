@@ -1,23 +1,21 @@
-"""Support structure (paper Sec. 6.3): voxel occupancy, walls, and which shafts reach them.
+"""Support structure (paper Sec. 6.3): wall slots of a layer stack and which shafts they hold.
 
-The mechanism's bounding box is cut into cubic voxels of side ``h`` mm. A voxel is
-occupied by a component when the area it sweeps over the cycle (union of its outlines at
-every sampled phase, grown by the between-samples pad) touches the voxel's square and its
-z-extent overlaps the voxel's z-range. Support walls are z-slices of the grid (planes
-parallel to the motion plane); a wall is the slice's free voxels. A support shaft (a pin
-to the ground, along z) is connected to a wall when every voxel its disc covers, from its
-own components' z-range to the wall's slice, is free of other components. Walls are
-proposed automatically (greedy cover of the shafts) or given as a list of slices.
+A layer stack (``stack_grid``) is cut into square voxels of side ``h`` mm in x and y and, in
+z, into zones, four per layer: the wall slot below layer k (zone 4k), the heads under it
+(4k+1), the layer (4k+2), the caps over it (4k+3), and the slot above the top (4m). A
+component (a layered part, or a moving pin between two layers) occupies the voxels its swept
+area over the cycle touches, in its zones; whether it is over a shaft (a pin to the ground,
+along z) is decided on its geometry, by exact distance. A wall may go in any slot: below the
+stack, above it, or between two layers. A shaft reaches the zones above and below its own
+parts up to the first component over it (``reachable``), and the zones between its parts when
+nothing crosses it there; a slot holds it when the shaft reaches it and the free region around
+the shaft in that slot is joined to the rim (``rim_free``, ``slot_reach``: a region a pin's path
+encloses is not). The walls are the smallest set of slots that holds every shaft any slot can
+hold (``smallest_cover``, ``plan_slots``) or the slots the caller gives; the pins crossing a wall
+pass through holes along their paths.
 
-Occupancy is kept per component as a 2-D footprint (n, nx, ny) and a z-index range
-(n, 2), which makes a column query a small numpy reduction. shapely is imported on first
-use (extra ``sat``).
-
-A layer stack (``stack_grid``) indexes z by zones rather than mm, four per layer: the wall
-slot below layer k (zone 4k), the heads under it (4k+1), the layer (4k+2), the caps over it
-(4k+3), and the slot above the top (4m). A wall may go in any slot, between layers too
-(``slot_reach``, ``plan_slots``); the moving pins are occupants like the parts, so a wall is
-the slot's free area and the pins crossing it pass through holes along their paths.
+Occupancy is kept per component as a 2-D footprint (n, nx, ny) and a zone range (n, 2), which
+makes a slot's free area a small numpy reduction. shapely is imported on first use (extra ``sat``).
 """
 
 from __future__ import annotations
@@ -33,25 +31,17 @@ EXTRA = "sat"  # shapely (the lead adds it to this extra, beside python-sat)
 
 @dataclasses.dataclass
 class Grid:
-    """Voxel grid over the mechanism. ``origin`` (3,) mm of voxel (0, 0, 0)'s low corner;
-    ``h`` mm; ``footprint`` (n, nx, ny) bool; ``zr`` (n, 2) int half-open slice range."""
+    """Zone grid of a layer stack (``stack_grid``). ``origin`` (3,) mm of voxel (0, 0, 0)'s low
+    corner (z 0: zones are indices, not mm); ``h`` mm; ``shape`` (nx, ny, 4m + 1); ``footprint``
+    (n, nx, ny) bool; ``zr`` (n, 2) int half-open zone range; ``geoms`` (n,) shapely geometries of
+    the occupants (a shaft meets an occupant by exact distance)."""
 
     origin: np.ndarray
     h: float
     shape: tuple[int, int, int]
     footprint: np.ndarray
     zr: np.ndarray
-    geoms: object = None  # (n,) shapely geometries: when given, a shaft meets an occupant by exact distance
-
-    def occupied(self) -> np.ndarray:
-        """(nx, ny, nz) bool: voxels any component sweeps (memory nx*ny*nz)."""
-        iz = np.arange(self.shape[2])
-        inz = (iz[None] >= self.zr[:, :1]) & (iz[None] < self.zr[:, 1:])  # (n, nz)
-        return np.einsum("nxy,nz->xyz", self.footprint.astype(np.uint8), inz.astype(np.uint8)) > 0
-
-    def slice_z(self, k: int) -> float:
-        """z (mm) of the middle of slice k."""
-        return float(self.origin[2] + (k + 0.5) * self.h)
+    geoms: object
 
 
 @dataclasses.dataclass
@@ -67,35 +57,21 @@ class Shaft:
 
 @dataclasses.dataclass
 class SupportPlan:
-    """Walls (slice indices), the wall each supported shaft reaches, the shafts left over."""
+    """Walls (slot indices), the walls each supported shaft reaches, the shafts left over."""
 
     walls: list[int]
-    wall_z: list[float]
-    supported: dict  # shaft name -> list of wall slices it reaches
+    wall_z: list[float]  # bottom z (mm) of each wall, filled by the caller that stacks the layers
+    supported: dict  # shaft name -> list of the walls' slots that hold it
     unsupported: list[str]
-    reach: dict  # shaft name -> sorted slice indices it could reach
+    reach: dict  # shaft name -> sorted slots that could hold it
     why: dict = dataclasses.field(default_factory=dict)  # unsupported shaft name -> reason
     exact: bool = True  # the walls are a proven smallest cover (plan_slots), or were given
 
 
-def voxelize(swept, zlo: np.ndarray, zhi: np.ndarray, h: float = 1.0, margin: int = 1,
-             extra_xy: np.ndarray | None = None) -> Grid:
-    """Grid of the swept areas (n shapely geometries, world xy mm) with z-extents
-    zlo, zhi (n,) mm. ``margin`` free voxels are added on every side (so the slices just
-    behind and in front of the mechanism are always free); ``extra_xy`` (k, 2) points
-    the box must also contain (the shafts)."""
-    origin, (nx, ny), fp = footprints(swept, h, margin, extra_xy)
-    z0, z1 = float(np.min(zlo)), float(np.max(zhi))
-    origin = np.array([origin[0], origin[1], z0 - margin * h])
-    nz = int(np.ceil((z1 - z0) / h - 1e-9)) + 2 * margin
-    k0 = np.floor((np.asarray(zlo) - origin[2]) / h + 1e-9).astype(int)
-    k1 = np.ceil((np.asarray(zhi) - origin[2]) / h - 1e-9).astype(int)
-    return Grid(origin, h, (nx, ny, nz), fp, np.stack([k0, k1], 1))
-
-
 def footprints(swept, h: float = 1.0, margin: int = 1, extra_xy: np.ndarray | None = None):
-    """The xy raster of ``voxelize``: (origin (2,) mm, (nx, ny), footprint (n, nx, ny) bool), a
-    voxel marked where its square touches the geometry (its centre within h/sqrt2)."""
+    """The xy raster of a grid: (origin (2,) mm, (nx, ny), footprint (n, nx, ny) bool) of the
+    geometries' bounding box (and the points ``extra_xy`` (k, 2)) with ``margin`` free voxels on
+    every side, a voxel marked where its square touches the geometry (its centre within h/sqrt2)."""
     shapely = require("shapely", EXTRA)
     geoms = np.asarray(swept, dtype=object)
     b = shapely.bounds(geoms)
@@ -121,41 +97,28 @@ def footprints(swept, h: float = 1.0, margin: int = 1, extra_xy: np.ndarray | No
     return origin, (nx, ny), fp
 
 
-def shaft_columns(grid: Grid, shaft: Shaft) -> np.ndarray:
-    """(nx, ny) bool: voxel columns whose square the shaft's disc touches."""
-    h = grid.h
-    cx = grid.origin[0] + (np.arange(grid.shape[0]) + 0.5) * h
-    cy = grid.origin[1] + (np.arange(grid.shape[1]) + 0.5) * h
-    dx = np.maximum(np.abs(cx - shaft.xy[0]) - h / 2, 0)
-    dy = np.maximum(np.abs(cy - shaft.xy[1]) - h / 2, 0)
-    return dx[:, None] ** 2 + dy[None, :] ** 2 <= shaft.radius ** 2
-
-
 def _column(grid: Grid, shaft: Shaft):
-    """(cover (n, nz) bool: occupant i is over the shaft's column in slice/zone z, bottom and
-    top (half-open) of the shaft's own components' range, the column (nx, ny))."""
+    """(cover (n, nz) bool: occupant i is over the shaft in zone z, bottom and top (half-open)
+    of the shaft's own components' zone range)."""
+    shapely = require("shapely", EXTRA)
     nz = grid.shape[2]
-    cols = shaft_columns(grid, shaft)
     carried = np.zeros(len(grid.zr), bool)
     carried[list(shaft.carried)] = True
     bot = int(grid.zr[carried, 0].min()) if carried.any() else nz // 2
     top = int(grid.zr[carried, 1].max()) if carried.any() else nz // 2
-    if grid.geoms is not None:
-        shapely = require("shapely", EXTRA)
-        hit = shapely.distance(grid.geoms, shapely.points(shaft.xy)) < shaft.radius
-    else:
-        hit = (grid.footprint & cols[None]).any((1, 2))
+    hit = shapely.distance(grid.geoms, shapely.points(shaft.xy)) < shaft.radius
     hit &= ~carried  # (n,) others over the shaft
     iz = np.arange(nz)
     cover = hit[:, None] & (iz[None] >= grid.zr[:, :1]) & (iz[None] < grid.zr[:, 1:])
-    return cover, bot, top, cols
+    return cover, bot, top
 
 
 def reachable(grid: Grid, shaft: Shaft) -> np.ndarray:
-    """Slice indices (k,) the shaft can reach through free voxels, above or below its
-    components; none when another component sweeps across it between them."""
+    """Zones (k,) the shaft can reach above and below its components, up to the first other
+    occupant over it (by exact distance); none when another occupant sweeps across it between
+    its components."""
     nz = grid.shape[2]
-    cover, bot, top, _ = _column(grid, shaft)
+    cover, bot, top = _column(grid, shaft)
     iz = np.arange(nz)
     blocked = cover.any(0)
     if blocked[bot:top].any():
@@ -166,36 +129,6 @@ def reachable(grid: Grid, shaft: Shaft) -> np.ndarray:
     last_down = iz[down & blocked].max(initial=-1)
     ok = (up & (iz < first_up)) | (down & (iz > last_down))
     return iz[ok]
-
-
-def plan(grid: Grid, shafts: list[Shaft], walls: list[int] | None = None) -> SupportPlan:
-    """Walls and shaft connections. ``walls`` None: greedy choice, each time the slice that
-    supports most still-unsupported shafts (ties: the lowest slice), until no slice adds
-    one; else exactly the given slices."""
-    reach = {s.name: reachable(grid, s) for s in shafts}
-    nz = grid.shape[2]
-    R = np.zeros((len(shafts), nz), bool)
-    for i, s in enumerate(shafts):
-        R[i, reach[s.name]] = True
-    if walls is None:
-        chosen: list[int] = []
-        left = np.ones(len(shafts), bool)
-        while left.any():
-            gain = R[left].sum(0)
-            if gain.max(initial=0) == 0:
-                break
-            k = int(np.argmax(gain))
-            chosen.append(k)
-            left &= ~R[:, k]
-        walls = sorted(chosen)
-    else:
-        walls = [int(k) for k in walls]
-        for k in walls:
-            if not 0 <= k < nz:
-                raise ValueError(f"wall slice {k} outside the grid (0..{nz - 1})")
-    supported, unsupported = _held(shafts, walls, R)
-    return SupportPlan(walls, [grid.slice_z(k) for k in walls], supported, unsupported,
-                       {k: v.tolist() for k, v in reach.items()})
 
 
 def _held(shafts: list[Shaft], walls: list[int], R: np.ndarray) -> tuple[dict, list[str]]:
@@ -225,27 +158,6 @@ def swept_areas(col, traj, outlines: list[np.ndarray]):
         polys = shapely.polygons(w)
         out.append(shapely.buffer(shapely.union_all(polys), 0.5 * col.pad[k], quad_segs=4))
     return out
-
-
-def design_supports(col, traj, outlines, z: np.ndarray, thickness: np.ndarray, h: float = 1.0,
-                    shaft_radius: float = 1.5, walls: list[int] | None = None) -> tuple[Grid, SupportPlan]:
-    """Grid and support plan of a layered design: components of ``col`` at z (n,) mm with
-    ``thickness`` (n,) mm; every pin to the ground (``col.shafts``) is a shaft, carrying
-    every layered component pinned to the ground at the same point (within 1e-6 mm)."""
-    swept = swept_areas(col, traj, outlines)
-    zlo, zhi = np.asarray(z) - np.asarray(thickness) / 2, np.asarray(z) + np.asarray(thickness) / 2
-    by_xy: dict = {}
-    for name, k, xy in col.shafts:
-        key = tuple(np.round(np.asarray(xy, float) / 1e-6).astype(np.int64))
-        if key in by_xy:
-            by_xy[key][1].append(k)
-            by_xy[key][0].append(name)
-        else:
-            by_xy[key] = ([name], [k], np.asarray(xy, float))
-    shafts = [Shaft(" + ".join(names), xy, sorted(set(ks)), shaft_radius) for names, ks, xy in by_xy.values()]
-    extra = np.array([s.xy for s in shafts]).reshape(-1, 2)
-    grid = voxelize(swept, zlo, zhi, h, extra_xy=extra)
-    return grid, plan(grid, shafts, walls)
 
 
 # ----- walls in a layer stack (z index = zone: see the module doc) ------------------------------
@@ -293,7 +205,7 @@ def slot_reach(grid: Grid, shaft: Shaft, rim: np.ndarray | None = None) -> np.nd
     voxels above or below its parts, and (when nothing crosses it between its parts) the slots
     between them; in each, the voxel at its axis must be free and joined to the rim (``rim_free``)."""
     rim = rim_free(grid) if rim is None else rim
-    cover, bot, top, _ = _column(grid, shaft)
+    cover, bot, top = _column(grid, shaft)
     blocked = cover.any(0)
     if blocked[bot:top].any():
         return np.zeros(0, int)
@@ -376,7 +288,7 @@ def plan_slots(grid: Grid, shafts: list[Shaft], walls: list[int] | None = None, 
 def _why(grid: Grid, shaft: Shaft, reach, walls, rim, names) -> str:
     """Why no chosen slot holds the shaft, naming what is in the way."""
     names = names or [f"#{i}" for i in range(len(grid.zr))]
-    cover, bot, top, _ = _column(grid, shaft)
+    cover, bot, top = _column(grid, shaft)
 
     def who(z0, z1):
         hit = np.flatnonzero(cover[:, z0:z1].any(1))

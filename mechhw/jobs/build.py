@@ -248,7 +248,7 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
     from mechhw.fab.export import fabrication_files
     from mechhw.fab.motion import placements
     from mechhw.fab.parts import build_parts, layer_stack
-    from mechhw.jobs.build_supports import body_plates, design_walls, swept_parts
+    from mechhw.jobs.build_supports import body_plates, design_walls, layer_pins, swept_parts
     from mechhw.fab.gear_plan import plan_gears
     from mechhw.fab.parts import OutlineShape
     from mechhw.files.assembly import dump_assembly
@@ -299,10 +299,7 @@ def build_file(path, out, profile: PrintProfile | None = None, check_steps: int 
 
     t = clock()
     clearance = max(0.5, 2 * prof.pin_clearance)  # mm between parts sharing a layer
-    # a slider's pin (point_on_line) crosses the layers between its carrier and its guide like a pin does
-    pins = [tuple(model.point_names[model.pin_a[k]].split(".", 1)) + tuple(model.point_names[model.pin_b[k]].split(".", 1))
-            for k in range(len(model.pin_a))]
-    pins += [(c.a.component, c.a.point, c.b.component, c.b.point) for c in asm.connections if isinstance(c, PointOnLine)]
+    pins = layer_pins(model, asm)  # the model's pins and the sliders' (point_on_line) pins
     col = layering.collision_sets(tr, outl, clearance=clearance, pin_radius=prof.head_radius, meshing=meshing,
                                   pins=pins)
     swept = swept_parts(col, tr, outl, every=3)

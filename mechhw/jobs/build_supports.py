@@ -8,7 +8,8 @@ the shaft in that slot reaches the rim of the mechanism (no pin's path encloses 
 are the smallest cover of the shafts (exact; ties: fewest walls between layers, then fewest pins
 crossing them), or the ones the caller gives. A wall between layers k-1 and k takes a wall
 thickness plus a gap in the stack: every layer from k up moves up, and the pins across it get
-longer. Lengths mm.
+longer. The designer's Layers panel (``jobs.gui.layer_scene``) plans its walls here too.
+Lengths mm.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 
 from mechhw.errors import InputError, require
 
-__all__ = ["swept_parts", "design_walls", "body_plates", "WallPlan"]
+__all__ = ["layer_pins", "swept_parts", "design_walls", "body_plates", "WallPlan"]
 
 INNER_COST = 1000.0  # a wall between layers costs more than any number of pins it lengthens
 
@@ -34,6 +35,18 @@ class WallPlan:
     specs: list
     insert: np.ndarray
     shaft_xy: dict
+
+
+def layer_pins(model, asm) -> list[tuple[str, str, str, str]]:
+    """The pins the layering and the walls see: [(carrier, point, other, point)] names, every
+    ``Pin`` of the ``model`` and every ``PointOnLine`` of ``asm`` (a slider's pin crosses the
+    layers between its carrier and its guide as a pin does)."""
+    from mechhw.design.assembly import PointOnLine
+
+    name = model.point_names
+    pins = [tuple(name[a].split(".", 1)) + tuple(name[b].split(".", 1)) for a, b in zip(model.pin_a, model.pin_b)]
+    return pins + [(c.a.component, c.a.point, c.b.component, c.b.point) for c in asm.connections
+                   if isinstance(c, PointOnLine)]
 
 
 def swept_parts(col, tr, outl, every: int = 3):

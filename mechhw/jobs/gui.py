@@ -261,19 +261,21 @@ def optimize_match(match, target, time_limit: float = 5.0, maxiter: int = 60, ou
 @dataclasses.dataclass
 class Layers:
     """A layer per moving component of a scene: ``layer[comp index]``; the solver's Result;
-    the colliding pairs (E, 2) of component indices it separated; the support plan (Sec. 6.3)
-    of the layered design: ``slice_z`` (nz,) mm of every wall slice, ``plan`` (greedy walls,
-    and per shaft the slices it can reach)."""
+    the colliding pairs (E, 2) of component indices it separated; the support walls (Sec. 6.3)
+    as ``mechhw build`` plans them: ``slots`` the m + 1 wall slots of the layer stack by label
+    (slot 0 below the stack, k between layers k-1 and k, m above it), ``plan`` the
+    ``support.SupportPlan`` (``walls`` the smallest cover of the shafts, ``reach`` per shaft the
+    slots that can hold it)."""
 
     layer: dict
     result: object  # layering.Result
     pairs: np.ndarray
-    slice_z: list = dataclasses.field(default_factory=list)
+    slots: list = dataclasses.field(default_factory=list)
     plan: object = None  # support.SupportPlan
 
     def supports(self, walls) -> tuple[dict, list]:
-        """With the wall slices ``walls`` chosen: (shaft -> the chosen walls it reaches, the
-        shafts that reach none)."""
+        """With walls in the slots ``walls``: (shaft -> the chosen slots that hold it, the shafts
+        no chosen slot holds)."""
         chosen = set(int(k) for k in walls)
         on = {s: sorted(chosen & set(r)) for s, r in self.plan.reach.items()}
         return {s: w for s, w in on.items() if w}, sorted(s for s, w in on.items() if not w)
@@ -284,30 +286,46 @@ class Layers:
                 f"{len(self.pairs)} colliding pairs, {r.seconds * 1e3:.0f} ms")
 
 
+def _slot_labels(m: int) -> list[str]:
+    """Labels of the m + 1 wall slots of an m-layer stack (as ``design_walls`` numbers them)."""
+    if m <= 0:
+        return []
+    return ["below the stack"] + [f"between layers {k - 1} and {k}" for k in range(1, m)] + ["above the stack"]
+
+
 def layer_scene(scene: Scene, width: float = 6.0, clearance: float = 0.5, thickness: float = 3.0,
-                voxel: float = 1.0, progress=None, cancel=None) -> Layers:
+                progress=None, cancel=None) -> Layers:
     """Collision sets of the scene's components over its cycle (links ``width`` mm wide,
     ``clearance`` mm apart), the fewest layers that separate them (paper Sec. 6.2), and the
-    support walls of the layers stacked ``thickness`` mm each on ``voxel`` mm voxels
-    (Sec. 6.3; shapely and python-sat)."""
+    support walls of the layers (``thickness`` mm each) planned as ``mechhw build`` plans them
+    (Sec. 6.3, ``jobs.build_supports.design_walls`` with the default print profile: the
+    smallest cover of the ground shafts by wall slots). Needs shapely and python-sat."""
     from mechhw.design import layering, support
     from mechhw.design.outlines import component_outlines
+    from mechhw.design.printing import DEFAULT_PROFILE
+    from mechhw.jobs.build_supports import design_walls, layer_pins, swept_parts
 
     outlines = component_outlines(scene.traj.model, width)
     if progress:
         progress(0.3, "collision sets over the cycle")
-    col = layering.collision_sets(scene.traj, outlines, clearance=clearance)
+    pins = layer_pins(scene.traj.model, scene.assembly)
+    col = layering.collision_sets(scene.traj, outlines, clearance=clearance, pins=pins)
     if progress:
         progress(0.6, f"{len(col.pairs())} colliding pairs: solving the layers")
     res = layering.solve(col.instance())
     comp = [int(c) for c in col.comp]
     if progress:
         progress(0.8, f"{res.count} layers: support walls")
-    th = np.full(len(comp), float(thickness))
-    z, _ = layering.layer_z(res.layers, th)
-    grid, plan = support.design_supports(col, scene.traj, outlines, z, th, h=voxel)
+    layers = {n: int(v) for n, v in zip(col.names, res.layers)}
+    if layers:
+        swept = swept_parts(col, scene.traj, outlines, every=3)
+        thick = {n: float(thickness) for n in col.names}
+        plan = design_walls(col, swept, scene.assembly, scene.traj, pins, layers, thick, DEFAULT_PROFILE,
+                            clearance).plan
+    else:
+        plan = support.SupportPlan([], [], {}, [], {})
     return Layers({c: int(v) for c, v in zip(comp, res.layers)}, res, np.array(comp, int)[col.pairs()].reshape(-1, 2),
-                  [float(grid.slice_z(k)) for k in range(grid.shape[2])], plan)
+                  _slot_labels(max(layers.values(), default=-1) + 1), plan)
 
 
 # ----- metric training (paper Sec. 5.2) ------------------------------------------------------------------

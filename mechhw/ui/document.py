@@ -72,7 +72,7 @@ class Document(QObject):
         self.profile = (DEFAULT_PROFILE[0].copy(), DEFAULT_PROFILE[1].copy())
         self.phase = 0.0
         self.pairs = jobs.empty_pairs()  # the metric training loop's labelled pairs
-        self.walls: tuple = ()  # chosen support wall slices of the layered design
+        self.walls: tuple = ()  # chosen support wall slots of the layer stack
         self.train_input: tuple | None = None  # (x, y) mm of the gear train's input gear
         self.gear_pairs: tuple = ()  # gear pairs connected in order ((a, b), ...)
 
@@ -176,7 +176,7 @@ class Document(QObject):
         self._assign("walls", tuple(sorted(int(k) for k in walls)))
 
     def set_walls(self, walls) -> None:
-        """The support wall slices chosen for the layered design."""
+        """The support wall slots chosen for the layer stack."""
         self.undo.push(_Set(self, "walls", tuple(sorted(int(k) for k in walls)), "choose support walls"))
 
     def set_pairs(self, pairs, text: str) -> None:

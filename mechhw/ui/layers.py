@@ -1,12 +1,14 @@
 """Layers panel: layering of the design (paper Sec. 6.2) and its support walls (Sec. 6.3).
 
 The layering (``jobs.gui.layer_scene``: collision sets over the cycle, then the fewest
-layers and least pin length by SAT / MaxSAT, then the voxel grid of the stacked layers and
-the slices each ground shaft can reach) runs on a worker; the view then colours every
-component by its layer and the list names the components of each layer. The wall slices
-start as the greedy proposal; ticking or unticking one is an undoable edit, and the panel
-shows which shafts a chosen wall supports and which are still unsupported. The layering
-itself is derived from the design: a new design clears it.
+layers and least pin length by SAT / MaxSAT, then the support walls as ``mechhw build`` plans
+them: which wall slots of the layer stack, below it, between two layers or above it, can
+hold each ground shaft) runs on a worker; the view then colours every component by its
+layer and the list names the components of each layer. The slots are listed with how many
+shafts each can hold; the walls start as the build's proposal (the smallest set of slots
+that holds every shaft any slot can hold); ticking or unticking a slot is an undoable edit
+of the document's walls, and the panel shows which shafts the chosen walls hold and which
+are still unsupported. The layering itself is derived from the design: a new design clears it.
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ class LayersPanel(QWidget):
         lay.addWidget(self.show_box)
         lay.addWidget(self.status)
         lay.addWidget(self.list, 1)
-        lay.addWidget(QLabel("Support walls (free slices; tick to use one):"))
+        lay.addWidget(QLabel("Support wall slots of the layer stack (tick to put a wall there):"))
         lay.addWidget(self.walls, 1)
         lay.addWidget(self.shafts)
         self.run_btn.clicked.connect(self.run)
@@ -110,9 +112,9 @@ class LayersPanel(QWidget):
             self.list.addItem(item)
         self.walls.blockSignals(True)
         self.walls.clear()
-        for k, z in enumerate(layers.slice_z):
+        for k, label in enumerate(layers.slots):
             n = sum(k in r for r in layers.plan.reach.values())
-            item = QListWidgetItem(f"slice {k}: z {z:.1f} mm, reached by {n} shaft(s)")
+            item = QListWidgetItem(f"slot {k}, {label}: can hold {n} shaft(s)")
             item.setFlags(item.flags() | Qt.ItemIsUserCheckable)
             item.setCheckState(Qt.Unchecked)
             self.walls.addItem(item)
@@ -127,7 +129,7 @@ class LayersPanel(QWidget):
             self.doc.set_walls(ticked)
 
     def _show_walls(self) -> None:
-        """Tick the document's walls; list the shafts they support and those left over."""
+        """Tick the document's walls (slots); list the shafts they hold and those left over."""
         if self.layers is None:
             return
         self.walls.blockSignals(True)
@@ -135,7 +137,7 @@ class LayersPanel(QWidget):
             self.walls.item(k).setCheckState(Qt.Checked if k in self.doc.walls else Qt.Unchecked)
         self.walls.blockSignals(False)
         on, off = self.layers.supports(self.doc.walls)
-        text = "; ".join(f"{s} on slice {', '.join(map(str, w))}" for s, w in on.items()) or "none"
+        text = "; ".join(f"{s} on slot {', '.join(map(str, w))}" for s, w in on.items()) or "none"
         miss = ", ".join(off)
         self.shafts.setText(f"supported: {text}" + (f"<br><span style='color:#c0392b'>unsupported: {miss}</span>"
                                                      if off else "<br>every shaft is supported"))

@@ -1,5 +1,5 @@
-"""Support structure (Sec. 6.3): voxels, walls, shaft reach against constructed cases and a
-voxel-by-voxel walk."""
+"""Support structure (Sec. 6.3): zone grids of a layer stack, wall slots, shaft reach against
+constructed cases, a zone-by-zone walk and a flood fill, the smallest cover against brute force."""
 
 import numpy as np
 import pytest
@@ -13,75 +13,73 @@ def disc(x, y, r):
     return shapely.Point(x, y).buffer(r, quad_segs=16)
 
 
-def test_shaft_blocked_by_moving_parts_on_both_sides_is_unsupported():
-    # A turns on the shaft at the origin (z 3..6); B (z 0..3) and C (z 6..9) sweep over it.
-    swept = [disc(0, 0, 5), shapely.box(-10, -2, 10, 2), shapely.box(-2, -10, 2, 10)]
-    zlo, zhi = np.array([3.0, 0.0, 6.0]), np.array([6.0, 3.0, 9.0])
-    grid = S.voxelize(swept, zlo, zhi, h=1.0)
-    shaft = S.Shaft("ground.O-A.O", np.array([0.0, 0.0]), [0], radius=1.0)
-    p = S.plan(grid, [shaft])
-    assert p.unsupported == ["ground.O-A.O"] and p.supported == {}
-    assert p.reach["ground.O-A.O"] == []
-    # a second shaft off to the side (x = 30, nothing over it) is supported by the same grid
+def test_shaft_blocked_between_its_parts_is_unsupported_and_another_is_held():
+    # A (layers 0 and 2) turns on the shaft at the origin; B (layer 1) sweeps across it between them
+    parts = [disc(0, 0, 5), disc(0, 0, 5), shapely.box(-10, -2, 10, 2)]
+    grid = S.stack_grid(parts, [0, 2, 1], m=3, h=1.0, extra_xy=np.array([[30.0, 0.0]]))
+    shaft = S.Shaft("ground.O-A.O", np.array([0.0, 0.0]), [0, 1], radius=1.0)
+    assert S.reachable(grid, shaft).tolist() == [] and S.slot_reach(grid, shaft).tolist() == []
+    # a second shaft off to the side (x = 30, nothing over it) is held by the same plan
     far = S.Shaft("ground.Q-A.Q", np.array([30.0, 0.0]), [0], radius=1.0)
-    grid2 = S.voxelize(swept, zlo, zhi, h=1.0, extra_xy=np.array([[30.0, 0.0]]))
-    p2 = S.plan(grid2, [shaft, far])
-    assert p2.unsupported == ["ground.O-A.O"] and list(p2.supported) == ["ground.Q-A.Q"]
+    p = S.plan_slots(grid, [shaft, far])
+    assert p.unsupported == ["ground.O-A.O"] and p.supported == {"ground.Q-A.Q": [0]} and p.walls == [0]
+    assert p.reach == {"ground.O-A.O": [], "ground.Q-A.Q": [0, 1, 2, 3]}
 
 
 def test_shaft_reaches_the_free_side_only():
-    # C moved away from the shaft: the shaft reaches every slice from A's top (z = 6) up,
-    # and nothing below (B covers z 0..3 right under A).
-    swept = [disc(0, 0, 5), shapely.box(-10, -2, 10, 2), shapely.box(20, -2, 24, 2)]
-    zlo, zhi = np.array([3.0, 0.0, 6.0]), np.array([6.0, 3.0, 9.0])
-    grid = S.voxelize(swept, zlo, zhi, h=1.0, margin=1)
-    assert grid.origin[2] == -1.0 and grid.shape[2] == 11  # z -1 .. 10
+    # A (layer 1) turns on the shaft; B (layer 0) sweeps over it under A; C (layer 2) is away
+    parts = [disc(0, 0, 5), shapely.box(-10, -2, 10, 2), shapely.box(20, -2, 24, 2)]
+    grid = S.stack_grid(parts, [1, 0, 2], m=3, h=1.0)
+    assert grid.shape[2] == 13 and grid.zr.tolist() == [[6, 7], [2, 3], [10, 11]]
     shaft = S.Shaft("s", np.array([0.0, 0.0]), [0], radius=1.0)
-    reach = S.reachable(grid, shaft)
-    np.testing.assert_array_equal(reach, np.arange(7, 11))  # slices above z = 6
-    p = S.plan(grid, [shaft])
-    assert p.walls == [7] and p.wall_z == [6.5] and p.supported == {"s": [7]}
-    # a wall chosen by the user below the mechanism does not support it
-    q = S.plan(grid, [shaft], walls=[0])
+    # every zone over A; under it, down to B's zone (B's caps, slot 1, A's heads)
+    np.testing.assert_array_equal(S.reachable(grid, shaft), [3, 4, 5, 7, 8, 9, 10, 11, 12])
+    np.testing.assert_array_equal(S.slot_reach(grid, shaft), [1, 2, 3])  # not slot 0, under B
+    p = S.plan_slots(grid, [shaft])
+    assert p.walls == [1] and p.supported == {"s": [1]}  # ties: the lowest slot
+    assert S.plan_slots(grid, [shaft], cost=np.array([0, 1000, 1000, 0])).walls == [3]
+    # a wall chosen by the user below the stack does not hold it
+    q = S.plan_slots(grid, [shaft], walls=[0])
     assert q.unsupported == ["s"]
 
 
-def test_reach_matches_a_voxel_walk():
+def test_reach_matches_a_zone_walk():
+    """Random boxes on random layers: the zones a shaft reaches against a zone-by-zone walk with
+    closed-form box distances."""
     rng = np.random.default_rng(5)
-    for _ in range(20):
-        n = 5
-        swept = [shapely.box(*(lambda x, y: (x, y, x + rng.uniform(2, 8), y + rng.uniform(2, 8)))(
-            rng.uniform(-8, 4), rng.uniform(-8, 4))) for _ in range(n)]
-        zlo = rng.integers(0, 8, n).astype(float)
-        zhi = zlo + rng.integers(1, 3, n)
-        grid = S.voxelize(swept, zlo, zhi, h=1.0, extra_xy=np.array([[-9.0, -9.0], [9.0, 9.0]]))
+    seen = [0, 0]
+    for _ in range(30):
+        m, n = int(rng.integers(2, 5)), 5
+        boxes = [tuple(np.r_[xy, xy + rng.uniform(2, 8, 2)]) for xy in rng.uniform(-8, 4, (n, 2))]
+        L = rng.integers(0, m, n)
+        grid = S.stack_grid([shapely.box(*b) for b in boxes], L, m=m, h=1.0,
+                            extra_xy=np.array([[-9.0, -9.0], [9.0, 9.0]]))
         carried = [int(rng.integers(n))]
         shaft = S.Shaft("s", rng.uniform(-5, 5, 2), carried, radius=0.7)
-        got = set(S.reachable(grid, shaft).tolist())
-        # walk voxel by voxel through the occupancy of every other component
-        others = np.ones(n, bool)
-        others[carried] = False
-        sub = S.Grid(grid.origin, grid.h, grid.shape, grid.footprint[others], grid.zr[others])
-        occ = sub.occupied()
-        cols = S.shaft_columns(grid, shaft)
-        col_occ = occ[cols].any(0)  # (nz,)
-        k0, k1 = grid.zr[carried[0]]
-        want = set()
-        if not col_occ[k0:k1].any():
-            for k in range(k1, grid.shape[2]):
-                if col_occ[k]:
-                    break
-                want.add(k)
-            for k in range(k0 - 1, -1, -1):
-                if col_occ[k]:
-                    break
-                want.add(k)
-        assert got == want
+        got = S.reachable(grid, shaft).tolist()
+        blocked = np.zeros(4 * m + 1, bool)
+        for i in range(n):
+            if i not in carried and _box_distance(boxes[i], shaft.xy) < shaft.radius:
+                blocked[4 * L[i] + 2] = True
+        k = 4 * L[carried[0]] + 2
+        want = []
+        if not blocked[k]:
+            z = k - 1
+            while z >= 0 and not blocked[z]:
+                want.append(z)
+                z -= 1
+            z = k + 1
+            while z <= 4 * m and not blocked[z]:
+                want.append(z)
+                z += 1
+        assert got == sorted(want)
+        seen[len(want) < 4 * m] += 1  # the shaft reached every zone / was stopped somewhere
+    assert min(seen) >= 5, seen
 
 
 def test_footprint_covers_every_touched_voxel_and_little_more():
     box = (-3.3, -1.7, 4.1, 2.9)
-    grid = S.voxelize([shapely.box(*box)], np.array([0.0]), np.array([2.0]), h=1.0)
+    grid = S.stack_grid([shapely.box(*box)], [0], m=1, h=1.0, margin=1)
     h = grid.h
     x0 = grid.origin[0] + np.arange(grid.shape[0]) * h
     y0 = grid.origin[1] + np.arange(grid.shape[1]) * h
@@ -92,7 +90,7 @@ def test_footprint_covers_every_touched_voxel_and_little_more():
     dx = np.maximum(np.maximum(box[0] - cx, cx - box[2]), 0)
     dy = np.maximum(np.maximum(box[1] - cy, cy - box[3]), 0)
     assert np.all(np.hypot(dx[:, None], dy[None, :])[fp] <= h / np.sqrt(2) + 1e-9)
-    np.testing.assert_array_equal(grid.zr[0], [1, 3])  # z 0..2 with one margin slice below
+    np.testing.assert_array_equal(grid.zr[0], [2, 3])  # layer 0: zone 2 (slot 0, heads 1, caps 3, slot 4)
 
 
 def test_fixed_shafts_and_ground_pins_become_shafts():
@@ -112,9 +110,10 @@ def test_fixed_shafts_and_ground_pins_become_shafts():
     for g in ("gear1", "gear2"):
         np.testing.assert_allclose(got[f"shaft {g}"], drawn[g], atol=1e-9)
     r = L.solve(col.instance())
-    th = np.full(len(col.names), 3.0)
-    z, _ = L.layer_z(r.layers, th)
-    grid, plan = S.design_supports(col, traj, outl, z, th)
+    grid = S.stack_grid(S.swept_areas(col, traj, outl), r.layers, m=r.count, h=1.0,
+                        extra_xy=np.array([xy for *_, xy in col.shafts]))
+    shafts = [S.Shaft(name, xy, [k]) for name, k, xy in col.shafts]
+    plan = S.plan_slots(grid, shafts)
     assert sorted(list(plan.supported) + plan.unsupported) == ["shaft gear1", "shaft gear2"]
     for name, walls in plan.supported.items():
         assert set(walls) <= set(plan.walls) and set(walls) <= set(plan.reach[name])

@@ -408,6 +408,8 @@ def test_hardware_timing_schedule_follows_the_profile(win, qtbot):
 
 
 def test_support_walls_choice_and_unsupported_shafts(win, qtbot):
+    import itertools
+
     pytest.importorskip("shapely")
     assert win.open_file(FOURBAR)
     panel = win.layers
@@ -415,14 +417,44 @@ def test_support_walls_choice_and_unsupported_shafts(win, qtbot):
     qtbot.waitUntil(lambda: panel.layers is not None or "Failed" in panel.status.text(), timeout=ms(20000))
     L = panel.layers
     reach = L.plan.reach
-    assert set(reach) and panel.walls.count() == len(L.slice_z)
+    m = L.result.count
+    # one row per wall slot of the stack: below it, between each two layers, above it
+    assert set(reach) and panel.walls.count() == len(L.slots) == m + 1
+    assert "slot" in panel.walls.item(0).text() and "below the stack" in panel.walls.item(0).text()
     assert list(win.document.walls) == L.plan.walls
-    # untick every wall: every shaft is unsupported; tick one slice: exactly the shafts whose
-    # reachable slices contain it are supported (brute force over the reach table)
+    # the proposal is a smallest cover of the shafts any slot holds (brute force over the reach table)
+    need = {s for s, r in reach.items() if r}
+    fewest = next(k for k in range(m + 2) if any(all(set(r) & set(c) for s, r in reach.items() if s in need)
+                                                 for c in itertools.combinations(range(m + 1), k)))
+    assert len(L.plan.walls) == fewest and all(set(reach[s]) & set(L.plan.walls) for s in need)
+    # and it is what `mechhw build` would choose for this layering: the build's wall planner on a
+    # fresh simulation of the same file (pins: the model's and the sliders', as build passes them)
+    from mechhw.design import layering, solver
+    from mechhw.design.assembly import PointOnLine
+    from mechhw.design.outlines import component_outlines
+    from mechhw.design.printing import DEFAULT_PROFILE
+    from mechhw.files import load_assembly
+    from mechhw.jobs.build_supports import design_walls, swept_parts
+
+    asm = load_assembly(FOURBAR)
+    tr = solver.simulate(asm, steps=360)
+    md = tr.model
+    outl = component_outlines(md, 6.0)
+    pins = [tuple(md.point_names[a].split(".", 1)) + tuple(md.point_names[b].split(".", 1))
+            for a, b in zip(md.pin_a, md.pin_b)]
+    pins += [(c.a.component, c.a.point, c.b.component, c.b.point) for c in asm.connections
+             if isinstance(c, PointOnLine)]
+    col = layering.collision_sets(tr, outl, clearance=0.5, pins=pins)
+    layers = {md.comp_names[c]: v for c, v in L.layer.items()}
+    wp = design_walls(col, swept_parts(col, tr, outl), asm, tr, pins, layers, {n: 3.0 for n in layers},
+                      DEFAULT_PROFILE, 0.5)
+    assert wp.plan.walls == list(win.document.walls) and wp.plan.reach == reach
+    # untick every wall: every shaft is unsupported; tick one slot: exactly the shafts whose
+    # slots contain it are supported (brute force over the reach table)
     for k in list(win.document.walls):
         panel.walls.item(k).setCheckState(Qt.Unchecked)
     assert win.document.walls == () and "unsupported" in panel.shafts.text()
-    k = max(range(len(L.slice_z)), key=lambda s: sum(s in r for r in reach.values()))
+    k = max(range(len(L.slots)), key=lambda s: sum(s in r for r in reach.values()))
     panel.walls.item(k).setCheckState(Qt.Checked)
     on, off = L.supports([k])
     assert set(on) == {s for s, r in reach.items() if k in r} and set(off) == set(reach) - set(on)
