@@ -20,6 +20,17 @@ where used.
 
 from __future__ import annotations
 
+import os as _os
+
+# mechhw's linear algebra is many small batched problems (a QR of a Jacobian of a few hundred
+# columns per phase): a BLAS thread pool only adds contention, and beside other busy processes
+# it is many times slower (a 201 x 201 QR: 4.8 ms on one OpenBLAS thread, 247 ms on two, on a
+# 2-core machine with two other processes running). One BLAS thread, unless the environment
+# sets another count; it takes effect when mechhw is imported before numpy (the CLI, the
+# designer and the tests are), and in every process started from one that imported mechhw.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    _os.environ.setdefault(_var, "1")
+
 __version__ = "0.1.0"
 
 __all__ = ["compile_assembly", "load_assembly", "mechanisms", "open_driver", "save_assembly", "simulate",
