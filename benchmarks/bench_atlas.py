@@ -339,6 +339,8 @@ def main():
     ap.add_argument("--early-exit", type=int, metavar="N",
                     help="only the early-exit comparison: explore --compare-types to N curves, index before and after")
     ap.add_argument("--history", metavar="NPZ", help="saturation: also write every type's batch history here")
+    ap.add_argument("--plot-history", nargs="+", metavar="NPZ",
+                    help="only redraw docs/img/atlas-saturation.png from --history files (every radius in them)")
     ap.add_argument("--merge", type=int, metavar="N", help="only the merge comparison: 4 shards of N curves each")
     ap.add_argument("--types", nargs="+", help="saturation: these types only (default the 8 database types)")
     ap.add_argument("--radii", default=f"{D.DEFAULT_RADIUS:g},{D.DEFAULT_RADIUS / 2:g}", help="saturation radii")
@@ -369,6 +371,18 @@ def main():
         print(text)
         return
     cmp_types = args.compare_types or ["fourbar", "geared_fivebar_r-1"]
+    if args.plot_history:
+        rows = []
+        for f in args.plot_history:
+            with np.load(f) as z:
+                for key in z.files:
+                    if not key.endswith(("_seconds", "_saturated")):
+                        radius, name = key[1:].split("_", 1)
+                        sat = bool(z[key + "_saturated"]) if key + "_saturated" in z.files else False
+                        rows.append((float(radius), name) + (None,) * 5 + (sat,) + (None,) * 5 + (z[key],))
+        plot_saturation(rows)
+        print(f"wrote {SAT_PNG}")
+        return
     if args.merge:
         lines = [MERGE_HEADING, "", f"`python benchmarks/bench_atlas.py {' '.join(sys.argv[1:])}` on {machine()}.", "",
                  f"`atlas.merge_shards` of 4 shards of {args.merge} curves each (`explore_shard`, seed 0), merged in "
