@@ -32,7 +32,7 @@ import numpy as np
 from mechhw.design.layer_cnf import Encoding  # the CNF; re-exported as layering.Encoding
 from mechhw.errors import LayeringInfeasible, require
 
-EXTRA = "sat"  # python-sat and shapely (the lead adds shapely to this extra)
+EXTRA = "sat"  # the extra that holds python-sat and shapely
 
 
 # ----- the abstract instance ------------------------------------------------------------------

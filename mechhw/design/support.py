@@ -26,7 +26,7 @@ import numpy as np
 
 from mechhw.errors import require
 
-EXTRA = "sat"  # shapely (the lead adds it to this extra, beside python-sat)
+EXTRA = "sat"  # the extra that holds shapely (beside python-sat)
 
 
 @dataclasses.dataclass
