@@ -324,6 +324,13 @@ def _best(fn, repeat=3):
     return best
 
 
+def _emit(heading: str, lines: list[str]) -> None:
+    """Write the section ``heading`` of RESULTS.md and print it."""
+    text = "\n".join(lines) + "\n"
+    write_section(heading, text)
+    print(text)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=float, default=20.0, help="s per type and radius for saturation")
@@ -366,9 +373,7 @@ def main():
         for name, n, pr, no, po, tn, to in rows:
             lines.append(f"| {name} | {n} | {pr} | {no} | {po} | {tn:.2f} | {to:.2f} | {n / tn:.0f} | {no / to:.0f} | "
                          f"{(n / tn) / (no / to):.2f} |")
-        text = "\n".join(lines) + "\n"
-        write_section(SPEED_HEADING, text)
-        print(text)
+        _emit(SPEED_HEADING, lines)
         return
     cmp_types = args.compare_types or ["fourbar", "geared_fivebar_r-1"]
     if args.plot_history:
@@ -393,9 +398,7 @@ def main():
         for name in cmp_types:
             n_in, kept, to, tn, same = merge_speed(name, 4, args.merge)
             lines.append(f"| {name} | {n_in} | {kept} | {to:.2f} | {tn:.2f} | {to / tn:.1f} | {'yes' if same else 'NO'} |")
-        text = "\n".join(lines) + "\n"
-        write_section(MERGE_HEADING, text)
-        print(text)
+        _emit(MERGE_HEADING, lines)
         return
     if args.early_exit:
         rows = exit_speed(cmp_types, args.early_exit)
@@ -411,17 +414,13 @@ def main():
         for name, n, pr, to, tn, same in rows:
             lines.append(f"| {name} | {n} | {pr} | {to:.1f} | {tn:.1f} | {n / to:.0f} | {n / tn:.0f} | "
                          f"{to / tn:.2f} | {'yes' if same else 'NO'} |")
-        text = "\n".join(lines) + "\n"
-        write_section(EXIT_HEADING, text)
-        print(text)
+        _emit(EXIT_HEADING, lines)
         return
     if args.compare_only:
         speed = reject_speed(cmp_types, args.compare_curves)
         lines = [REJECT_HEADING, "", f"`python benchmarks/bench_atlas.py {' '.join(sys.argv[1:])}` on {machine()}; "
                  f"total {time.perf_counter() - t_start:.0f} s.", ""] + _speed_lines(speed, args.compare_curves)
-        text = "\n".join(lines) + "\n"
-        write_section(REJECT_HEADING, text)
-        print(text)
+        _emit(REJECT_HEADING, lines)
         return
     if args.saturation:
         speed = reject_speed(cmp_types, args.compare_curves) if args.compare_curves else []
@@ -464,9 +463,7 @@ def main():
         lines += ["", f"![approach to saturation]({Path('../docs/img') / SAT_PNG.name})"]
         if speed:
             lines += [""] + _speed_lines(speed, args.compare_curves)
-        text = "\n".join(lines) + "\n"
-        write_section(heading, text)
-        print(text)
+        _emit(heading, lines)
         return
     lines = [HEADING, "", f"`python benchmarks/bench_atlas.py --sizes {args.sizes}` on {machine()}.", ""]
     # ---- query cost as the atlas grows
@@ -522,9 +519,7 @@ def main():
               + ".", "", f"![cost growth]({Path('../docs/img') / PNG.name})", "",
               f"Total {time.perf_counter() - t_start:.0f} s."]
     plot(growth, qrows, comps)
-    text = "\n".join(lines) + "\n"
-    write_section(HEADING, text)
-    print(text)
+    _emit(HEADING, lines)
 
 
 def plot(growth, qrows, comps):
