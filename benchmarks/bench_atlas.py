@@ -56,26 +56,42 @@ SAT_HEADING = "## Motion atlas: exploration to saturation"
 PNG = ROOT.parent / "docs" / "img" / "atlas-scaling.png"
 
 
+def _saturate(typ, weights, radius: float, budget: float) -> dict:
+    """One type explored to saturation or for ``budget`` s (a cluster task): its figures and
+    batch history only, so that no curve travels back and no database is assembled."""
+    s = A.explore_shard(typ, 0, 1, weights, max_curves=None, radius=radius, seed=0, time_limit=budget)
+    desc = index_bytes_per_curve() - 16 * 3 * (cv.N_SAMPLES // 2 + 1) - 8 * 2 - 8 * (10 + 3 * A.HARMONICS) - 8
+    return dict(name=s.type, accepted=s.accepted, probes=s.probes, infeasible=s.infeasible, rejected=s.rejected,
+                seconds=s.seconds, saturated=s.saturated, batches=s.batches, peak=s.peak_bytes,
+                recent=(s.recent_added, s.frontier), history=s.history,
+                nbytes=s.params.nbytes + s.curves.nbytes + 2 * desc * s.accepted)
+
+
 def saturation(budget: float, types=None, radii=(D.DEFAULT_RADIUS, D.DEFAULT_RADIUS / 2)):
+    """Rows per radius and type (and one for all): every type a task on a 2-worker LocalCluster,
+    explored to saturation or for ``budget`` s. Memory: the type's stored arrays (parameters,
+    curves, the two descriptor sets a database keeps)."""
+    from distributed import as_completed
+
     from mechhw.jobs import atlas
     from mechhw.jobs.db import parse_types
 
-    types = parse_types(types)  # names and mechanism-type files
+    typs = D.resolve_types(parse_types(types))  # names and mechanism-type files
+    w = default_metric().weights
     rows = []
     with atlas.cluster_client(workers=2) as client:
         for radius in radii:
             t0 = time.perf_counter()
-            db = atlas.build_atlas(types, max_per_type=None, radius=radius, client=client, time_limit=budget)
+            futs = [client.submit(_saturate, D.shipped_arg(t), w, radius, budget, pure=False) for t in typs]
+            got = {f.result()["name"]: f.result() for f in as_completed(futs)}
             wall = time.perf_counter() - t0
-            for t, s in db.stats.items():
-                sel = db.select([t])
-                nbytes = sum(a[sel].nbytes for a in (db.params, db.curves)) + 2 * sum(
-                    getattr(db.descriptors, k)[sel].nbytes for k in ("features", "points", "kappa", "l_max", "rotation"))
-                rows.append((radius, t, s["accepted"], s["probes"], s["infeasible"], s["rejected"], s["seconds"],
-                             s["saturated"], nbytes, s["batches"], s["peak_bytes"],
-                             (s["recent_added"], s["frontier"]), db.history[t]))
-            rows.append((radius, "all (2 workers, wall)", len(db), sum(s["probes"] for s in db.stats.values()),
-                         None, None, wall, all(s["saturated"] for s in db.stats.values()), None, None, None, None, None))
+            for t in typs:
+                g = got[t.name]
+                rows.append((radius, t.name, g["accepted"], g["probes"], g["infeasible"], g["rejected"], g["seconds"],
+                             g["saturated"], g["nbytes"], g["batches"], g["peak"], g["recent"], g["history"]))
+            rows.append((radius, "all (2 workers, wall)", sum(g["accepted"] for g in got.values()),
+                         sum(g["probes"] for g in got.values()), None, None, wall,
+                         all(g["saturated"] for g in got.values()), None, None, None, None, None))
     return rows
 
 
