@@ -503,6 +503,11 @@ class GearTrain:
                            options={"maxiter": maxiter, "ftol": 1e-12})
             self.sqp_iterations += int(res.nit)
             x = res.x
+            for _ in range(4 if len(live_e) else 0):  # SLSQP stops near, not on, the equalities
+                r = eq(x)[live_e]  # (its ftol is on the objective): minimum-norm Newton steps onto them
+                if np.abs(r).max() <= 1e-12:
+                    break
+                x = x - np.linalg.lstsq(eq_jac(x)[live_e], r, rcond=None)[0]
         e, g = eq(x), ineq(x)
         viol = np.concatenate([np.abs(e), np.maximum(-g, 0.0)])
         if len(viol) and viol.max() > 1e-6:

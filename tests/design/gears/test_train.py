@@ -35,7 +35,7 @@ def check_train(gears, required, h=5.0):
             o = by[other]
             assert g["name"] in o["meshes_with"]
             d = math.dist(g["center"][:2], o["center"][:2])
-            assert d == pytest.approx(m * (g["teeth"] + o["teeth"]) / 2, abs=1e-6)
+            assert d == pytest.approx(m * (g["teeth"] + o["teeth"]) / 2, abs=1e-9)  # meshes exactly
             assert g["center"][2] == o["center"][2]
             assert omega[other] == -omega[g["name"]] * F(g["teeth"], o["teeth"])  # exact
     # a shaft: one axis, one angular velocity, faces apart
@@ -169,7 +169,27 @@ def test_the_chain_goes_around_a_gear_in_its_way(y_obstacle):
         d = math.dist(a["center"][:2], b["center"][:2])
         pitch = 1.5 * (a["teeth"] + b["teeth"]) / 2
         if b["name"] in a["meshes_with"]:
-            assert d == pytest.approx(pitch, abs=1e-6)
+            assert d == pytest.approx(pitch, abs=1e-9)
         else:
             assert d >= pitch + 2 * 1.5 + 1.0 - 1e-6  # tip circles plus the 1 mm clearance
     assert F(by["leg"]["omega"]) == -1
+
+
+def test_a_step_ends_on_its_equalities_even_when_the_sqp_stops_early():
+    """SLSQP stops on its objective tolerance (here after 3 iterations), near the mesh and shaft
+    equalities but not on them; the step still ends on them to 1e-10 (the Newton polish), or
+    fails naming a constraint: never a train that almost meshes."""
+    from mechhw.design.gears.train import TrainGear, _arch
+
+    t = GearTrain(module=1.5)
+    t.add_gear("a", [0, 0, 0], 1, target_radius=15)
+    t.add_gear("b", [85, 20, 0], -1, target_radius=15)
+    idl = [TrainGear(f"i{k}", np.array([*p, 0.0]), F(-1 if k == 0 else 1), None, 13.0, None, "idler", f"i{k}")
+           for k, p in enumerate(_arch(np.zeros(2), np.array([85.0, 20.0]), np.array([28.0, 26, 28]), 1)[1:-1])]
+    step = t._build_step(["a", "i0", "i1", "b"], idl, [], {"a": 15.0, "b": 15.0})
+    step.p0[:, :2] += np.random.default_rng(0).normal(0, 2.0, (len(step.names), 2)) * step.free[:, :2]
+    _, _, _, eq, _, ineq, *_ = t._functions(step)
+    free = step.free.ravel()
+    p = t._solve(step, ("a", "b"), maxiter=3)
+    x = p.ravel()[free]
+    assert np.abs(eq(x)).max() <= 1e-10 and ineq(x).min() >= -1e-10
