@@ -60,7 +60,7 @@ def _saturate(typ, weights, radius: float, budget: float) -> dict:
     """One type explored to saturation or for ``budget`` s (a cluster task): its figures and
     batch history only, so that no curve travels back and no database is assembled."""
     s = A.explore_shard(typ, 0, 1, weights, max_curves=None, radius=radius, seed=0, time_limit=budget)
-    desc = index_bytes_per_curve() - 16 * 3 * (cv.N_SAMPLES // 2 + 1) - 8 * 2 - 8 * (10 + 3 * A.HARMONICS) - 8
+    desc = descriptor_bytes_per_curve(cv.N_SAMPLES)
     return dict(name=s.type, accepted=s.accepted, probes=s.probes, infeasible=s.infeasible, rejected=s.rejected,
                 seconds=s.seconds, saturated=s.saturated, batches=s.batches, peak=s.peak_bytes,
                 recent=(s.recent_added, s.frontier), history=s.history,
@@ -168,11 +168,15 @@ def _speed_lines(speed, curves: int) -> list[str]:
     return lines
 
 
+def descriptor_bytes_per_curve(n: int = 64) -> int:
+    """Bytes of one curve's descriptors: features, points, kappa, l_max, rotation (float64)."""
+    return 8 * (6 + 2 * n + n + 1 + 4)
+
+
 def index_bytes_per_curve(n: int = 64) -> int:
     """Bytes per stored curve of the rejection index (``disk_index.DiskIndex``) at full capacity:
     descriptors, spectra, lower-bound coordinates, the tree's index entry."""
-    c = 6 + 2 * n + n + 1 + 4  # features, points, kappa, l_max, rotation (float64)
-    return 8 * c + 16 * 3 * (n // 2 + 1) + 8 * 2 + 8 * (10 + 3 * A.HARMONICS) + 8
+    return descriptor_bytes_per_curve(n) + 16 * 3 * (n // 2 + 1) + 8 * 2 + 8 * (10 + 3 * A.HARMONICS) + 8
 
 
 def synthetic(n: int, seed: int = 0):
