@@ -53,12 +53,17 @@ def test_mujoco_and_virtual_work_torque_agree(design, rpm):
 @pytest.mark.parametrize("design", DESIGNS + ["configs/examples/crank_slider.toml"])
 def test_marker_paths_match_the_solver(design):
     """MuJoCo's kinematics (its own loop closure) puts each marker where mechhw's solver does."""
+    asm = load_assembly(ROOT / design)
+    _markers_where_the_solver_puts_them(asm, assembly_to_mjcf(asm), 24)
+
+
+def _markers_where_the_solver_puts_them(asm, ex, steps: int) -> None:
+    """MuJoCo placed at ``steps`` crank phases (its own loop closure): every marker site where
+    mechhw's solver puts the marker, to 1e-9 m."""
     from mechhw.design.solver import simulate
 
-    asm = load_assembly(ROOT / design)
-    ex = assembly_to_mjcf(asm)
     w = World(ex.xml, ex.crank_joint)
-    t = np.arange(24) / 24
+    t = np.arange(steps) / steps
     tr = simulate(asm, t)
     for k, ph in enumerate(t):
         w.place(2 * np.pi * ph * ex.driver_ratio)
@@ -158,16 +163,7 @@ def test_non_circular_pair_agrees_with_virtual_work(name):
     assert chk.max_dev_Nm <= 1e-5 * chk.peak_Nm, chk.summary()
     assert chk.coupling_error_rad < 1e-5 and chk.loop_error_m < 1e-6, chk.summary()
     # kinematics: every marker where mechhw's solver puts it, on the non-circular phase
-    from mechhw.design.solver import simulate
-
-    w = World(ex.xml, ex.crank_joint)
-    t = np.arange(12) / 12
-    tr = simulate(asm, t)
-    for k, ph in enumerate(t):
-        w.place(2 * np.pi * ph * ex.driver_ratio)
-        for j, mk in enumerate(tr.model.marker_names):
-            site = mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_SITE, f"marker_{mk}")
-            np.testing.assert_allclose(w.data.site_xpos[site], tr.markers[k, j] * 1e-3, atol=1e-9)
+    _markers_where_the_solver_puts_them(asm, ex, 12)
 
 
 def test_cli_writes_a_model_mujoco_loads(tmp_path, capsys):
